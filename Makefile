@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test fuzz lint format bench clean
+.PHONY: demo test fuzz lint format bench screenshots clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "mrfpos needs Python 3.11 or newer (set PYTHON=...)")'
@@ -33,6 +33,12 @@ test: lint
 FUZZ_EXAMPLES ?= 2000
 fuzz: $(STAMP)
 	MRFPOS_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -n 2 -m fuzz -p no:cacheprovider
+
+# The operator page's screenshots in docs/img/ (docs/operator.md), taken by its browser tests:
+# on the LinuxCNC sim (operator-*.png; one LinuxCNC per host) and on recorded set-ups
+# (recorded-*.png). Needs Debian's chromium.
+screenshots: $(STAMP)
+	MRFPOS_SCREENSHOTS=docs/img $(PY) -m pytest -p no:randomly -p no:cacheprovider tests/serve/test_page.py tests/linuxcnc/test_serve.py
 
 bench: $(STAMP)
 	@set -e; for f in benchmarks/bench_*.py; do echo "== $$f"; $(PY) $$f; done

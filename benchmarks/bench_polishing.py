@@ -44,7 +44,7 @@ from mrfpos.polishing import (
     tolerance,
 )
 from mrfpos.polishing._grid import SimGrid
-from mrfpos.polishing.simulate import _to_workpiece_frame, removal_map
+from mrfpos.polishing.pose_removal import _to_workpiece_frame, removal_map
 
 ROOT = Path(__file__).resolve().parents[1]
 

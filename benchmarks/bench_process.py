@@ -36,8 +36,8 @@ from mrfpos.polishing import (
     tolerance,
 )
 from mrfpos.polishing.executors import DaskExecutor, ProcessExecutor
+from mrfpos.polishing.plan import plan_options_for
 from mrfpos.polishing.process import SOURCES
-from mrfpos.polishing.tolerance import plan_options_for
 from mrfpos.sim.demo import PAPER_TABLES_8_9, run_demo
 
 TRIALS = 20

@@ -7,11 +7,13 @@ points and the initial surface map, with a job file naming them (the same text a
 at the end, to show how close the located pose came.
 
 Run: ``python examples/machine_run_job.py [FOLDER]`` (default ``machine_run_job-out``),
-or, after the first run, ``mrfpos run FOLDER/job.toml``.
+or, after the first run, ``mrfpos run FOLDER/job.toml``. (``MRFPOS_EXAMPLES_QUICK=1``: dwell
+points every 2 mm, as the test suite runs it.)
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -20,14 +22,15 @@ from matplotlib.figure import Figure
 
 from mrfpos._io import save_figure
 from mrfpos.geometry.pose import DOF_NAMES, residual_error
-from mrfpos.machine.job import load_job
-from mrfpos.machine.run import run_job
 from mrfpos.probe.noise import PAPER_TOLERANCE
-from mrfpos.report.run import write_job_outputs
 from mrfpos.sim.virtual_job import write_virtual_job
+from mrfpos.workflow.job import load_job
+from mrfpos.workflow.outputs import write_job_outputs
+from mrfpos.workflow.run import run_job
 
 folder = Path(sys.argv[1] if len(sys.argv) > 1 else "machine_run_job-out")
-virtual = write_virtual_job(folder, "sphere", seed=0)
+QUICK = os.environ.get("MRFPOS_EXAMPLES_QUICK") == "1"  # the test suite runs every example
+virtual = write_virtual_job(folder, "sphere", seed=0, spacing_mm=2.0 if QUICK else 1.0)
 print(f"wrote the job {virtual.job_file}")
 
 result = run_job(load_job(virtual.job_file), step=lambda label: print(f"  {label}"))

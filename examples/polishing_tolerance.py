@@ -3,11 +3,13 @@
 Plans the dwell map for the embedded 15 nm RMS map with the default MRF spot at
 0.25 mm, sweeps X, C and the normal (depth) error as in §2.2–2.3, and writes a
 figure of η against the error with the 80 % thresholds, plus the Fig. 5-like plot
-of the removal function against depth.
+of the removal function against depth. (``MRFPOS_EXAMPLES_QUICK=1``: dwell points every
+1 mm, as the test suite runs it.)
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -25,7 +27,9 @@ from mrfpos.report.polishing import plot_maps, plot_removal_vs_depth, plot_toler
 
 out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("polishing-example")
 removal = default_removal()  # D-shaped MRF spot, 0.25 mm indentation
-plan = plan_polishing(default_surface_map(), removal, workpiece="flat", spacing_mm=0.5)
+QUICK = os.environ.get("MRFPOS_EXAMPLES_QUICK") == "1"  # the test suite runs every example
+spacing = 1.0 if QUICK else 0.5
+plan = plan_polishing(default_surface_map(), removal, workpiece="flat", spacing_mm=spacing)
 print(
     f"RMS {plan.before[0]:.2f} nm -> {plan.ideal[0]:.3f} nm (ideal), "
     f"total dwell {plan.dwell.total_s / 60:.1f} min"

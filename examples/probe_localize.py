@@ -8,14 +8,17 @@ The figure shows the probe residuals on the part and each DOF's error against th
 §2.3 tolerances.
 
 Run: python examples/probe_localize.py [out.png]
+(``MRFPOS_EXAMPLES_QUICK=1``: a small NSGA-II population, as the test suite runs it.)
 """
 
+import os
 import sys
 
 import numpy as np
 
 from mrfpos import load_workpiece, locate
 from mrfpos.probe import plan_probe
+from mrfpos.probe.localize import PaperSettings
 from mrfpos.probe.plot import plot_localization
 from mrfpos.sim.probe_sim import probe_points, virtual_vision_result
 
@@ -27,9 +30,13 @@ plan = plan_probe(wp, 9, layout="grid", tip_radius_mm=1.0)  # nominal pose 0
 readings = probe_points(wp, g_true, plan, rng=rng)
 vision = virtual_vision_result(wp, g_true, rng=rng)
 
+QUICK = os.environ.get("MRFPOS_EXAMPLES_QUICK") == "1"  # the test suite runs every example
+settings = PaperSettings(pop_size=24, n_gen=20) if QUICK else PaperSettings()
 results = {
     "joint": locate(wp, readings.points, vision=vision, tip_radius=1.0),
-    "paper": locate(wp, readings.points, vision=vision, tip_radius=1.0, method="paper"),
+    "paper": locate(
+        wp, readings.points, vision=vision, tip_radius=1.0, method="paper", paper=settings
+    ),
 }
 for name, r in results.items():
     err = r.pose - g_true

@@ -7,10 +7,13 @@ compares both centre estimates and C with the truth, and writes the Fig. 12/13
 threshold comparison and the +x shot with its edge points and polynomial fit.
 
 Run:  python examples/vision_pipeline.py [output folder]
+(``MRFPOS_EXAMPLES_QUICK=1``: a frame of a quarter the size, as the test suite runs it.)
 """
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import sys
 from pathlib import Path
 
@@ -21,7 +24,10 @@ from mrfpos.vision.plot import plot_shot, plot_threshold_comparison
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "vision-example")
 out.mkdir(parents=True, exist_ok=True)
 
+QUICK = os.environ.get("MRFPOS_EXAMPLES_QUICK") == "1"  # the test suite runs every example
 camera = CameraModel()  # the paper's camera with the benchmark's imperfections
+if QUICK:
+    camera = dataclasses.replace(camera, width_px=1368, height_px=912)
 pose = [0.137, -0.062, 0.0, 0.0, 0.0, 0.25]  # true pose: x, y (mm) and C (deg) matter here
 shots = render_part_shots(camera, "flat", pose, seed=7)
 result = locate_part(shots.manifest, workpiece="flat")

@@ -567,7 +567,7 @@ def test_runs_into_one_folder_leave_one_run_or_the_old_one(job, capsys, monkeypa
     assert set(summary["files"]) == names  # nothing of the first run is left beside it
     assert "second-run.nc" in names and f"{first['job']['name']}.nc" not in names
     before = {p.name: p.read_bytes() for p in shared.iterdir()}
-    import mrfpos.report.run as report_run
+    import mrfpos.workflow.outputs as report_run
 
     def fail(*_a, **_k):
         raise InputError("report.html: cannot write: disk full")

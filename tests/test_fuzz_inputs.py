@@ -16,14 +16,16 @@ from hypothesis import strategies as st
 
 from mrfpos.geometry.workpiece import load_workpiece
 from mrfpos.machine.gcode import read_gcode
-from mrfpos.machine.job import load_job
+from mrfpos.machine.stylus import read_stylus
 from mrfpos.polishing.dwell import DwellMap, load_dwell_npz, save_dwell_npz
 from mrfpos.polishing.removal import MAX_KERNEL_SAMPLES, load_removal
-from mrfpos.probe.io import format_probe_csv, load_pose_json, read_probe_csv, read_vision_json
+from mrfpos.probe.io import format_probe_csv, read_probe_csv
+from mrfpos.probe.records import ProbeReading, read_located, read_probe, read_vision
 from mrfpos.surface.io import read_surface, write_surface
 from mrfpos.surface.map import SurfaceMap
 from mrfpos.vision.calibration import fit_calibration, load_calibration, read_points_csv
 from mrfpos.vision.pipeline import load_manifest
+from mrfpos.workflow.job import load_job
 
 from ._fuzz import FUZZ, NASTY, check_reader, fuzz, memory_bound, mutated, mutated_json
 from .surface._metropro_builder import metropro_bytes
@@ -47,6 +49,41 @@ LOCATED = {
     "std": [1e-3] * 6,
     "covariance": np.diag([1e-6] * 6).tolist(),
 }
+STYLUS = {
+    "format": "mrfpos-stylus-1",
+    "effective_radius_mm": 0.9996,
+    "radius_std_mm": 1e-4,
+    "nominal_radius_mm": 1.0,
+    "pretravel_mm": 4e-4,
+    "feed_mm_min": 25.0,
+    "repeatability_mm": 2e-4,
+    "centre_mm": [150.0, 20.0, 5.0],
+    "centre_offset_mm": [0.0, 0.0, 0.0],
+    "centre_std_mm": [1e-4, 1e-4, 1e-4],
+    "sphere_diameter_mm": 25.0,
+    "n_points": 13,
+    "plan_id": "0123ABCD",
+    "control": "linuxcnc",
+}
+#: The probe CSV of the sidecar's target (the sidecar holds its hash).
+SIDECAR_CSV = format_probe_csv([[1.0, 2.0, 3.0], [4.0, 5.0, 6.5], [7.0, 8.0, 9.25]])
+
+
+def _sidecar_seed() -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = Path(tmp) / "points.csv"
+        csv.write_text(SIDECAR_CSV)
+        reading = ProbeReading(read_probe_csv(csv)[0], tip_radius_mm=0.9996, plan_id="X")
+        return json.loads(reading.write(csv)["sidecar"].read_text())
+
+
+def _read_sidecar(path: Path) -> None:
+    """The sidecar, read with its CSV (``read_probe``)."""
+    csv = path.with_name("points.csv")
+    csv.write_text(SIDECAR_CSV)
+    read_probe(csv)
+
+
 MANIFEST = {
     "calibration": "cal.json",
     "workpiece": "flat",
@@ -155,9 +192,11 @@ def _fuzz_file(tmp_path: Path, name: str, data: bytes, read, **kw):  # type: ign
 # -- JSON ------------------------------------------------------------------------------
 JSON_READERS = {
     "cal.json": (CALIBRATION, load_calibration),
-    "vision.json": (VISION, read_vision_json),
-    "located.json": (LOCATED, load_pose_json),
+    "vision.json": (VISION, read_vision),
+    "located.json": (LOCATED, read_located),
     "shots.json": (MANIFEST, load_manifest),
+    "stylus.json": (STYLUS, read_stylus),
+    "points.csv.json": (_sidecar_seed(), _read_sidecar),
 }
 
 
@@ -165,7 +204,8 @@ JSON_READERS = {
 @FUZZ
 @given(data=st.data())
 def test_json_files(tmp_path, name, data):
-    """Calibration, vision result, localization result and shots manifest."""
+    """Calibration, vision result, localization result, shots manifest, stylus
+    calibration and the probe CSV's sidecar."""
     seed, read = JSON_READERS[name]
     _fuzz_file(tmp_path, name, data.draw(mutated_json(seed)), read)
 

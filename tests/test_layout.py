@@ -21,10 +21,35 @@ ALLOWED = {
     "vision": {"geometry"},
     "probe": {"geometry"},
     "polishing": {"geometry", "surface"},
-    "machine": {"geometry", "surface", "vision", "probe", "polishing"},
+    "machine": {"geometry", "vision", "probe", "polishing"},  # which modules: below
+    # report draws (figures, the HTML page) for workflow's outputs and the sim's demo page;
+    # workflow is the application over the domains; sim plays the machine beside it.
     "sim": {"geometry", "surface", "vision", "probe", "polishing", "machine"},
     "report": {"geometry", "surface", "vision", "probe", "polishing", "machine", "sim"},
-    "cli": {"geometry", "surface", "vision", "probe", "polishing", "machine", "sim", "report"},
+    "workflow": {"geometry", "surface", "vision", "probe", "polishing", "machine", "report"},
+    "cli": {
+        "geometry",
+        "surface",
+        "vision",
+        "probe",
+        "polishing",
+        "machine",
+        "workflow",
+        "sim",
+        "report",
+        "serve",
+    },
+    # the operator page sits on top like cli, beside it: never the simulator.
+    "serve": {
+        "geometry",
+        "surface",
+        "vision",
+        "probe",
+        "polishing",
+        "machine",
+        "workflow",
+        "report",
+    },
 }
 BASE = {"_io", "_schema", "_limits", "_arrays", "errors", "_version"}
 
@@ -62,9 +87,63 @@ def test_lower_layers_never_import_upper_ones(package):
     assert not bad, bad
 
 
+#: Of the layers beside and above it, ``machine`` (programs, G-code, offsets, measuring
+#: programs, logs, stylus, timing) may import exactly these modules: the probe (its CSV,
+#: plans and records), the shot layout of the camera, and the dwell map and its raster
+#: motion; never vision's pipeline, surface, the rest of polishing, or workflow.
+MACHINE_MAY_IMPORT = {"geometry", "probe", "vision.shots", "polishing.dwell", "polishing.motion"}
+
+
+def _module_imports(path: Path) -> set[str]:
+    """Dotted modules of mrfpos (without the ``mrfpos.``) that a module imports."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    rel = list(path.relative_to(SRC).parts[:-1])
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = rel[: len(rel) - node.level + 1] + (
+                    node.module.split(".") if node.module else []
+                )
+            elif node.module and node.module.startswith("mrfpos."):
+                parts = node.module.split(".")[1:]
+            else:
+                continue
+            module = ".".join(parts)
+            if (SRC.joinpath(*parts) / "__init__.py").is_file():  # "from ..pkg import mod"
+                out.update(
+                    f"{module}.{a.name}"
+                    if (SRC.joinpath(*parts, a.name + ".py")).is_file()
+                    else module
+                    for a in node.names
+                )
+            else:
+                out.add(module)
+        elif isinstance(node, ast.Import):
+            out.update(a.name[7:] for a in node.names if a.name.startswith("mrfpos."))
+    return out
+
+
+def test_machine_imports_nothing_above_the_probe_and_the_dwell_map():
+    bad = {}
+    for path in sorted((SRC / "machine").rglob("*.py")):
+        wrong = {
+            m
+            for m in _module_imports(path)
+            if m.split(".")[0] not in BASE | {"machine"}
+            and not any(m == a or m.startswith(a + ".") for a in MACHINE_MAY_IMPORT)
+        }
+        if wrong:
+            bad[str(path.relative_to(SRC))] = sorted(wrong)
+    assert not bad, bad
+    # and the rule sees what it is meant to see
+    assert "polishing.dwell" in _module_imports(SRC / "machine" / "program.py")
+    assert "vision.shots" in _module_imports(SRC / "machine" / "probe_program.py")
+
+
 def test_the_real_machine_side_does_not_load_the_simulator():
     code = (
-        "import sys, mrfpos.machine.run, mrfpos.report.run, mrfpos.cli; "
+        "import sys, mrfpos.workflow.run, mrfpos.workflow.outputs, mrfpos.cli, mrfpos.serve; "
         "print(any(m.startswith('mrfpos.sim') for m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -20,7 +20,7 @@ from typing import Any
 
 from ._version import __version__
 from .errors import InputError
-from .geometry.normal_error import normal_error
+from .geometry.contour import normal_error
 from .geometry.pose import pose_matrix, pose_vector
 from .geometry.workpiece import Workpiece, load_workpiece
 

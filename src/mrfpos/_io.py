@@ -32,7 +32,9 @@ __all__ = [
     "MAX_BINARY_BYTES",
     "MAX_CONFIG_BYTES",
     "MAX_TEXT_BYTES",
+    "Terminated",
     "atomic_path",
+    "captured_stderr",
     "check_input_file",
     "check_nesting",
     "check_not_input",
@@ -40,6 +42,8 @@ __all__ = [
     "input_guard",
     "inside_folder",
     "isolated",
+    "library_message",
+    "npz_allowance",
     "output_folder",
     "parse_toml",
     "read_csv_numbers",
@@ -49,6 +53,7 @@ __all__ = [
     "read_npz_arrays",
     "read_text_input",
     "read_toml_input",
+    "remove_stale_outputs",
     "save_figure",
     "to_jsonable",
     "write_atomic",
@@ -131,11 +136,15 @@ def output_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
     parent = target.parent if str(target.parent) else Path(".")
     try:
         parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
+        with _locked(parent):
+            remove_stale_outputs(target)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent))
+            held = _hold(tmp)
     except OSError as exc:
         raise InputError(f"{target}: cannot write: {_reason(exc)}") from None
     try:
-        yield tmp
+        with _signals_interrupt():
+            yield tmp
         os.chmod(tmp, 0o777 & ~_umask())
         with _locked(parent):
             old = None
@@ -150,6 +159,98 @@ def output_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+        if held is not None:
+            os.close(held)
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP while a set of outputs is written: unwinds like Ctrl-C (the
+    temporary folder is removed; no ``except Exception`` stops it); the command line
+    exits with 128 + ``signum``."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_interrupt() -> Iterator[None]:
+    """Within it, SIGTERM and SIGHUP raise :class:`Terminated` (SIGINT raises
+    KeyboardInterrupt already), so that ``finally`` clauses run. Only in the main thread and
+    only where the signal still has its default action (an application's own handler
+    is left alone)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def raise_terminated(signum: int, _frame: Any) -> None:
+        raise Terminated(signum)
+
+    saved = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None and signal.getsignal(sig) is signal.SIG_DFL:
+            saved[sig] = signal.signal(sig, raise_terminated)
+    try:
+        yield
+    finally:
+        for sig, old in saved.items():
+            signal.signal(sig, old)
+
+
+def _hold(folder: Path) -> int | None:
+    """An exclusive lock on a temporary output folder, held while its run lives (the OS
+    drops it when the process dies, however it dies): what tells a stale folder from a
+    running one."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    fd = os.open(folder, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fd
+
+
+def _stale_names(target: Path) -> re.Pattern[str]:
+    return re.compile(re.escape(f".{target.name}.") + r"[A-Za-z0-9_]{8}\.(tmp|old)")
+
+
+def remove_stale_outputs(target: str | os.PathLike[str]) -> list[Path]:
+    """Remove what killed runs into ``target`` left beside it; returns the removed paths.
+
+    A run writes into ``.<name>.XXXXXXXX.tmp`` (locked while the run lives) and moves an
+    earlier set aside into ``.<name>.XXXXXXXX.old`` under the parent's lock; a run killed
+    with SIGKILL (or a power cut) leaves them. A temporary folder nobody holds is removed;
+    an ``.old`` one too, after its set is put back when the kill came between the two
+    renames (``target`` missing). Call under :func:`_locked` on the parent.
+    """
+    t = Path(target)
+    parent = t.parent if str(t.parent) else Path(".")
+    pattern = _stale_names(t)
+    removed: list[Path] = []
+    try:
+        entries = [e for e in os.scandir(parent) if pattern.fullmatch(e.name)]
+    except OSError:
+        return removed
+    for e in entries:
+        p = Path(e.path)
+        if not e.is_dir(follow_symlinks=False):
+            continue
+        if p.suffix == ".tmp":
+            try:
+                fd = _hold(p)
+            except OSError:
+                continue  # held: a run in progress
+            if fd is not None:
+                os.close(fd)
+        elif not t.exists() and (p / "set").is_dir():
+            os.replace(p / "set", t)
+        shutil.rmtree(p, ignore_errors=True)
+        removed.append(p)
+    return removed
 
 
 @contextlib.contextmanager
@@ -284,6 +385,42 @@ def check_input_file(path: str | os.PathLike[str], what: str) -> int:
     if _INPUTS:
         _INPUTS[-1].add(_resolved(text))
     return int(st.st_size)
+
+
+@contextlib.contextmanager
+def captured_stderr() -> Iterator[list[str]]:
+    """Within it, what C libraries write to the process's stderr (libpng's "Read Error",
+    OpenCV's log lines) is caught instead of shown; the yielded list holds its lines
+    once the block is left (at most 64 kB), so that a failure is reported in one line."""
+    out: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        yield out
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield out
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read(65536).decode("utf-8", errors="replace")
+            out.extend(line.strip() for line in text.splitlines() if line.strip())
+
+
+_LIB_LOG_PREFIX = re.compile(r"^\[[A-Z]+:[^\]]*\]\s+(?:global\s+)?\S+:\d+\s+(?:\S+\s+)?")
+
+
+def library_message(lines: Sequence[str]) -> str:
+    """The first line a C library wrote (:func:`captured_stderr`), its log prefix off."""
+    for line in lines:
+        text = _LIB_LOG_PREFIX.sub("", line).strip()
+        if text:
+            return text[:160]
+    return ""
 
 
 def _reason(exc: BaseException) -> str:
@@ -558,6 +695,21 @@ MAX_ARRAY_ELEMENTS = 100_000_000
 #: Deflate's largest expansion (a limit of its format): a zip member's stated size is
 #: checked against it and its stored size before it is read.
 DEFLATE_RATIO = 1032
+#: The memory bound of a reader (docs/conventions.md, "Bad input"): a fixed allowance
+#: and a number of bytes per byte of input. An .npz is held to it from its headers
+#: before anything is decompressed: the inflated members plus their float64 copies
+#: must fit :func:`npz_allowance`, whatever deflate's ratio would allow.
+READER_BASE_BYTES = 64 * 2**20
+READER_BYTES_PER_BYTE = 64
+
+
+def npz_allowance(size: int) -> int:
+    """Bytes an .npz of ``size`` bytes may inflate to, counting each array once as stored
+    and once as float64: half the reader's memory bound
+    (``READER_BASE_BYTES + READER_BYTES_PER_BYTE * size``), the other half left to the
+    map or dwell built from it (measured under RLIMIT_AS: the surface reader holds about
+    three times its array at its peak)."""
+    return (READER_BASE_BYTES + READER_BYTES_PER_BYTE * int(size)) // 2
 
 
 def read_npy_stream(
@@ -608,13 +760,16 @@ def read_npz_arrays(
     where: str | None = None,
     note: str = "",
     max_arrays: int = 32,
+    max_elements: int = MAX_ARRAY_ELEMENTS,
 ) -> dict[str, NDArray[Any]]:
     """The arrays of an ``.npz`` file by name, read defensively.
 
     Only stored or deflated members; each member's stated size is checked against its
-    stored size (deflate expands at most :data:`DEFLATE_RATIO`-fold) and the stored
-    sizes against the file's real length before anything is decompressed; every
-    array's header is checked against its bytes (:func:`read_npy_stream`). A corrupt
+    stored size (deflate expands at most :data:`DEFLATE_RATIO`-fold), the stored sizes
+    against the file's real length, and the stated sizes together against
+    :func:`npz_allowance` of the file's size, before anything is decompressed; then each
+    array's .npy header (shape, type, at most ``max_elements``) is checked against its
+    bytes before they are inflated (:func:`read_npy_stream`). A corrupt
     archive (bad CRC, truncated stream) is an InputError naming the file. ``where``
     (default ``"<path>: <what>"``) starts the messages, ``note`` ends those of a
     corrupt archive.
@@ -631,6 +786,7 @@ def read_npz_arrays(
             infos = [i for i in zf.infolist() if i.filename.endswith(".npy")]
             if not infos or len(infos) > max_arrays:
                 raise InputError(f"{where}: no arrays (or more than {max_arrays}) in the archive")
+            stated = 0
             for info in infos:
                 label = f"{where}: member {info.filename[:40]}"
                 if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
@@ -638,13 +794,31 @@ def read_npz_arrays(
                 ratio = 1 if info.compress_type == zipfile.ZIP_STORED else DEFLATE_RATIO
                 if info.compress_size > size or info.file_size > ratio * info.compress_size + 1024:
                     raise InputError(f"{label}: its stated size does not fit the file")
-                with zf.open(info) as member:
-                    data = member.read(info.file_size + 1)
-                if len(data) != info.file_size:
-                    raise InputError(f"{label}: has a wrong size")
-                arrays[info.filename[:-4]] = read_npy_stream(
-                    io.BytesIO(data), len(data), label, note=note
+                stated += info.file_size
+            allowance = npz_allowance(size)
+            if stated > allowance:  # from the zip's headers, before any decompression
+                raise InputError(
+                    f"{where}: the arrays inflate to {stated} bytes, more than the "
+                    f"{allowance} a file of {size} bytes may (a compression bomb?)"
                 )
+            inflated = 0
+            for info in infos:
+                label = f"{where}: member {info.filename[:40]}"
+                with zf.open(info) as member:
+                    # the .npy header first: its shape and type are checked before the
+                    # array's bytes are inflated
+                    a = read_npy_stream(
+                        member, info.file_size, label, note=note, max_elements=max_elements
+                    )
+                    if member.read(1):  # also reaches the end, so zipfile checks the CRC
+                        raise InputError(f"{label}: has a wrong size")
+                inflated += a.nbytes + 8 * a.size
+                if inflated > allowance:
+                    raise InputError(
+                        f"{where}: its arrays need more than the {allowance} bytes a file "
+                        f"of {size} bytes may (a compression bomb?)"
+                    )
+                arrays[info.filename[:-4]] = a
     except InputError:
         raise
     except Exception as exc:  # zipfile and zlib raise many types on corrupt archives

@@ -28,7 +28,18 @@ rate_nm_s            nm/s      0 … 1e7              removal rate of a spot
 exponent             1         0 … 20               power laws of a removal model
 pixel_px             px        ±1e6                 a pixel position on a sensor
 scale_mm_px          mm/px     1e-7 … 100           an image's pixel on the part
+probe_sigma_mm       mm        1e-6 … 10            σ of a probe point: 1 nm … 10 mm
+move_mm              mm        1e-3 … 1000          a probe move or a program's clearance
+offset_mm            mm        ±1000                a camera or tool offset on the head
+fraction             1         1e-3 … 1             a share of an aperture or radius
+time_s               s         0 … 3600             a settle, exposure or dwell option
+weight               1         0 … 1e6              a regularisation weight
 ===================  ========  ===================  ===============================
+
+Options (command line and Python keywords) go through the same table:
+:func:`check_option` for a physical value, :func:`check_count` for a count, whose bounds
+(:data:`COUNTS`) are derived from memory so that nothing a user types allocates more than
+the bound docs/conventions.md documents.
 """
 
 from __future__ import annotations
@@ -39,13 +50,17 @@ from dataclasses import dataclass
 from .errors import InputError
 
 __all__ = [
+    "COUNTS",
     "LIMITS",
     "MAX_DEPTH",
     "MAX_GRID_POINTS",
     "MAX_PATH_CHARS",
+    "Count",
     "Limit",
+    "check_count",
     "check_grid",
     "check_limit",
+    "check_option",
 ]
 
 #: Deepest nesting of arrays/tables accepted in a JSON or TOML input (files of the
@@ -113,6 +128,12 @@ LIMITS: dict[str, Limit] = {
     "exponent": Limit("exponent", "", 0.0, 20.0),
     "pixel_px": Limit("pixel position", "px", -1e6, 1e6),
     "scale_mm_px": Limit("image scale", "mm/px", 1e-7, 100.0),
+    "probe_sigma_mm": Limit("standard error of a probe point", "mm", 1e-6, 10.0),
+    "move_mm": Limit("move distance", "mm", 1e-3, 1000.0),
+    "offset_mm": Limit("offset", "mm", -1000.0, 1000.0),
+    "fraction": Limit("fraction", "", 1e-3, 1.0),
+    "time_s": Limit("time", "s", 0.0, 3600.0),
+    "weight": Limit("weight", "", 0.0, 1e6),
 }
 
 
@@ -132,3 +153,98 @@ def check_grid(shape: tuple[int, ...], where: str) -> None:
             f"{where}: a grid of {dims} points is more than the {MAX_GRID_POINTS} we compute "
             "(is the pixel or spacing that small?)"
         )
+
+
+def check_option(quantity: str, value: object, where: str, *, positive: bool = False) -> float:
+    """An option's value as a float: a number (not a bool), finite, inside the limit of
+    ``quantity`` and, with ``positive``, above 0. ``where`` names the option
+    (``"--clearance"`` or ``"clearance_mm"``)."""
+    if isinstance(value, bool) or not hasattr(value, "__float__"):
+        raise InputError(f"{where}: expected a number, got {value!r}")
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (OverflowError, TypeError, ValueError):
+        raise InputError(f"{where}: expected a number, got {value!r}") from None
+    v = LIMITS[quantity].check(v, where)
+    if positive and v <= 0:
+        raise InputError(f"{where}: must be positive, got {v:g}")
+    return v
+
+
+@dataclass(frozen=True)
+class Count:
+    """The allowed range of a count or size, and why its top is where it is.
+
+    Attributes
+    ----------
+    name : str
+        What is counted, for messages ("trials").
+    low, high : int
+        Inclusive bounds.
+    why : str
+        The memory (or time) the top stands for, for docs/conventions.md.
+    """
+
+    name: str
+    low: int
+    high: int
+    why: str = ""
+
+    def check(self, value: object, where: str) -> int:
+        """``value`` as an int inside the range, else an InputError naming ``where``.
+
+        An integral float (``1e3``) is accepted; a bool, a fraction, a non-finite or a
+        huge number is not, and nothing is allocated before the check.
+        """
+        integral = hasattr(value, "__index__") and not isinstance(value, bool)
+        if isinstance(value, float) and math.isfinite(value) and value == int(value):
+            integral = True
+        if not integral:
+            raise InputError(f"{where}: expected an integer, got {value!r}")
+        n = int(value)  # type: ignore[call-overload]
+        if not self.low <= n <= self.high:
+            shown = str(n) if abs(n) < 10**30 else f"a number of {len(str(abs(n)))} digits"
+            raise InputError(f"{where}: {self.name} must be {self.low} … {self.high}, got {shown}")
+        return n
+
+
+#: Counts and sizes by name: their ranges and the memory (or time) behind each top,
+#: measured (docs/conventions.md has the table and the measurements).
+COUNTS: dict[str, Count] = {
+    "trials": Count(
+        "the number of trials", 1, 10_000, "time: ≈ 0.2 s a trial (10⁴ ≈ 35 min); 0.6 KiB a trial"
+    ),
+    "population": Count(
+        "the NSGA-II population", 4, 1000, "its sorting grows as n²: 10⁴ took 1.8 GB, 193 s"
+    ),
+    "generations": Count("the number of generations", 1, 10_000, "time: see evaluations"),
+    "evaluations": Count(
+        "population × generations", 4, 100_000, "time: 10⁵ evaluations ≈ 46 s, 0.1 GB"
+    ),
+    "iterations": Count("the iteration limit", 1, 10_000, "time"),
+    "subdivide": Count("moves per dwell cell", 1, 1000, "see program moves"),
+    "program_moves": Count(
+        "the moves of a program", 1, 2**19, "≈ 1.2 KiB a move to plan and write: ≤ 0.7 GB"
+    ),
+    "dwell_points": Count(
+        "the points of a dwell map", 1, 2**18, "512² (0.5 mm over 256 mm); see program moves"
+    ),
+    "grid_points": Count("the points of a grid", 1, MAX_GRID_POINTS, "128 MiB a float64 array"),
+    "normal_error_points": Count("the points of a normal-error grid", 1, 2**21, "≈ 330 B a point"),
+    "image_pixels": Count(
+        "the pixels of a frame", 1, 2**25, "64 MiB + ≤ 16 B a pixel to decode: ≤ 0.6 GB"
+    ),
+    "probe_points": Count("the number of probe points", 3, 500, "the D-optimal search"),
+    "touches": Count("the number of touches", 5, 500, "the qualification's sphere fit"),
+    "workers": Count("the number of workers", 1, 256, "processes"),
+    "seed": Count("a seed", 0, 2**32 - 1, "numpy's SeedSequence words"),
+    "decimals": Count("decimals", 3, 15, "1 µm and 0.001° … a float64's digits"),
+    "extra_edges": Count("extra edge shots", 0, 360, "one a degree"),
+    "port": Count("a TCP port", 1, 65535, "16 bits"),
+    "records": Count("set-up records listed", 1, 10**6, "≈ 1 KiB a row in memory: ≤ 1 GB"),
+}
+
+
+def check_count(name: str, value: object, where: str) -> int:
+    """``value`` as an int inside the range of :data:`COUNTS` ``[name]``."""
+    return COUNTS[name].check(value, where)

@@ -142,12 +142,15 @@ def test_no_arguments_prints_help(capsys):
 def test_unwritable_outputs_exit_2(capsys, tmp_path):
     afile = tmp_path / "afile"
     afile.write_text("x")
-    for args in (
-        ["normal-error", "-w", "flat", "--pose", "0,0,0,0,0,0", "--plot", str(tmp_path)],
-        ["demo", "--out", str(afile / "sub")],
+    for args, expected in (
+        (
+            ["normal-error", "-w", "flat", "--pose", "0,0,0,0,0,0", "--plot", str(tmp_path)],
+            f"{tmp_path}: is a folder, not a file to write",
+        ),
+        (["demo", "--out", str(afile / "sub")], f"--out: {afile / 'sub'}: cannot write"),
     ):
         rc, _out, err = run(capsys, *args)
-        assert (rc == 2 and "cannot write" in err) or "is a folder" in err
+        assert rc == 2 and expected in err, (args, err)
         assert len(err.strip().splitlines()) == 1
 
 

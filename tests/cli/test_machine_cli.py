@@ -86,7 +86,7 @@ def test_dry_run_writes_nothing(tmp_path, dwell_npz, capsys):
     ("args", "message"),
     [
         (["--pose", "1,2,3"], "--pose"),
-        (["--pose", POSE, "--max-feed", "-1"], "max feed"),
+        (["--pose", POSE, "--max-feed", "-1"], "--max-feed"),
         (["--pose", POSE, "--std", "1,1,1,1,1,-1"], "--std"),
         (["--pose", POSE, "--raster-axis", "q"], "raster axis"),
         (["--pose", POSE, "--feed-mode", "fast"], "feed mode"),

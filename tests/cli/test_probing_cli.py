@@ -236,9 +236,15 @@ def test_probe_calibrate_and_locate_with_the_stylus(tmp_path, capsys, vision):
         tmp_path / "pts.csv",
         "--json",
     )
-    assert rc == 0, err and "effective 0.999800" in json.loads(out)["tip_radius_source"]
+    assert rc == 0, err
+    assert "effective 0.999800" in json.loads(out)["tip_radius_source"]
+    side = json.loads((tmp_path / "pts.csv.json").read_text())
+    assert side["tip_radius_mm"] == pytest.approx(0.9998, abs=1e-6)
+    assert side["workpiece"] == "flat" and side["plan_id"] == part.plan_id
+    # the CSV keeps the contract's columns
+    assert (tmp_path / "pts.csv").read_text().splitlines()[0] == "x,y,z,i,j,k"
     z = {}
-    for extra in ([], ["--stylus", tmp_path / "stylus.json"]):
+    for extra in ([], ["--stylus", tmp_path / "stylus.json"], ["--tip-radius", "1"]):
         rc, out, err = _run(
             capsys,
             "locate",
@@ -251,14 +257,42 @@ def test_probe_calibrate_and_locate_with_the_stylus(tmp_path, capsys, vision):
             "--probe-sigma",
             "0.0003",
             "--json",
+            "--out",
+            tmp_path / f"loc{len(z)}.json",
             *extra,
         )
         assert rc == 0, err
-        z[bool(extra)] = json.loads(out)
-    assert "effective 0.999800" in z[True]["tip_radius_source"]
-    # uncalibrated, z is off by the pre-travel; calibrated, it is not
-    assert abs(z[False]["pose"][2] - TRUE[2] + 2e-4) < 2e-5
-    assert abs(z[True]["pose"][2] - TRUE[2]) < 2e-5
+        z[len(z)] = json.loads(out)
+    # no --stylus needed after probe-read --stylus: the sidecar carries the effective radius
+    assert "effective 0.999800" in z[0]["tip_radius_source"]
+    assert z[0]["tip_radius_mm"] == z[1]["tip_radius_mm"] == pytest.approx(0.9998, abs=1e-6)
+    assert abs(z[0]["pose"][2] - TRUE[2]) < 2e-5 and abs(z[1]["pose"][2] - TRUE[2]) < 2e-5
+    # the nominal radius given instead: z is off by the pre-travel
+    assert abs(z[2]["pose"][2] - TRUE[2] + 2e-4) < 2e-5
+    # the workpiece digest goes on to program: a located flat is no sphere's pose
+    x = np.linspace(-20, 20, 9)
+    np.savez(tmp_path / "d.npz", x_mm=x, y_mm=x, dwell_s=np.ones((9, 9)))
+    loc = tmp_path / "loc0.json"
+    assert json.loads(loc.read_text())["workpiece"] == "flat"
+    prog = ["program", "--dwell", tmp_path / "d.npz", "--located", loc, "--dry-run"]
+    rc, _, err = _run(capsys, *prog, "-w", "flat")
+    assert rc == 0, err
+    rc, _, err = _run(capsys, *prog, "-w", "sphere")
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert "loc0.json" in err and "of flat" in err and "not of sphere" in err
+    # the part's points are refused for another part by locate too
+    rc, _, err = _run(capsys, "locate", "-w", "sphere", "--probe", tmp_path / "pts.csv")
+    assert rc == 2 and "measured on flat" in err
+    # an older loc.json without the digest: accepted, with a warning
+    old = json.loads(loc.read_text())
+    del old["workpiece"], old["workpiece_digest"]
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    rc, _, err = _run(capsys, *prog[:-2], tmp_path / "old.json", "--dry-run", "-w", "sphere")
+    assert rc == 0 and "warning" in err and "no workpiece digest" in err
+    # a CSV changed after probe-read no longer matches its sidecar
+    (tmp_path / "pts.csv").write_text((tmp_path / "pts.csv").read_text() + "1,2,3,0,0,-1\n")
+    rc, _, err = _run(capsys, "locate", "-w", "flat", "--probe", tmp_path / "pts.csv")
+    assert rc == 2 and "pts.csv.json" in err and "changed" in err
     rc, out, err = _run(
         capsys,
         "locate",

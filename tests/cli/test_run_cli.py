@@ -62,7 +62,7 @@ def test_run_writes_every_output(copy, capsys):
 
 def test_json_prints_only_the_summary(copy, capsys, monkeypatch):
     # Figures are the slow part of a run and were checked above: skip them here.
-    import mrfpos.report.run as report_run
+    import mrfpos.workflow.outputs as report_run
 
     monkeypatch.setattr(report_run, "write_job_figures", lambda result, folder=None: {})
     code, out, err = run(capsys, "run", str(copy / "job.toml"), "--json")
@@ -104,6 +104,12 @@ def _garbage_image(d: Path) -> None:
     (d / "data" / "marker_1.png").write_bytes(b"\x89PNG\r\n\x1a\nbroken")
 
 
+def _truncated_image(d: Path) -> None:  # issue 20: libpng's own line came first
+    p = d / "data" / "marker_1.png"
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+
+
 def _bad_probe_csv(d: Path) -> None:
     (d / "data" / "probe.csv").write_text("x,y,z\n1,2,3\n4,5\n")
 
@@ -120,6 +126,8 @@ ERRORS = [
     (_edit("spacing = 2.0", 'spacing = "2 mm"'), "polishing.spacing: wrong type str"),
     (_edit("five_axis = true", "five_axis = 1"), "machine.five_axis: wrong type int"),
     (_garbage_image, "vision.shots: shot marker_1.png: cannot read the image"),
+    (_truncated_image, "(libpng error: Read Error)"),
+    (_edit("spacing = 2.0", 'spacing = 2.0\nprocess = "/etc/passwd"'), "polishing.process"),
     (_bad_probe_csv, "probe.points:"),
     (_edit('surface = "data/initial.npz"', 'surface = "data"'), "polishing.surface: data:"),
     (_no_vision, "undetermined"),
@@ -139,6 +147,20 @@ def test_a_bad_job_is_one_line_exit_2_and_writes_nothing(copy, capfd, spoil, mes
     assert lines[0].startswith(f"mrfpos: error: {copy / 'job.toml'}: ")
     assert message in lines[0]
     assert tree(copy) == before  # nothing written, not even the output folder
+
+
+def test_dry_run_checks_the_process_model(copy, capfd):
+    # issue 20: a process outside the job's folder was read, and --dry-run never looked
+    _edit("spacing = 2.0", 'spacing = 2.0\nprocess = "/etc/passwd"')(copy)
+    code, out, err = run(capfd, "run", str(copy / "job.toml"), "--dry-run")
+    assert code == 2 and out == ""
+    assert err.splitlines() == [
+        f"mrfpos: error: {copy / 'job.toml'}: polishing.process: /etc/passwd leaves the "
+        f"folder {copy} (pass --allow-outside to allow it)"
+    ]
+    _edit('process = "/etc/passwd"', 'process = "default:rate_drift=x"')(copy)
+    code, _, err = run(capfd, "run", str(copy / "job.toml"), "--dry-run")
+    assert code == 2 and "polishing.process" in err and len(err.splitlines()) == 1
 
 
 def test_missing_job_file_and_an_out_that_is_a_file(tmp_path, copy, capsys):

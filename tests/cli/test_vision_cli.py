@@ -146,9 +146,9 @@ def test_vision_failed_self_check_exit_2_or_warnings_with_allow(tmp_path, capsys
     # locate carries them into its verdict
     out = tmp_path / "vision.json"
     out.write_text(json.dumps(data))
-    from mrfpos.probe.io import read_vision_json, vision_warnings
+    from mrfpos.probe.records import read_vision
 
-    assert vision_warnings(read_vision_json(out)) == tuple(data["warnings"])
+    assert read_vision(out).warnings == tuple(data["warnings"])
 
 
 def test_calibrate_with_a_dot_grid_target(tmp_path, capsys):

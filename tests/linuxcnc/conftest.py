@@ -5,12 +5,18 @@ Without LinuxCNC they are skipped, with one line naming the package (only
 ``.ci/run``) a missing controller fails them instead, so a CI run cannot pass without having
 run them. Only one LinuxCNC runs per host: every
 test here is in the xdist group ``linuxcnc`` (``pytest --dist loadgroup`` puts them on one
-worker) and they share one sim, started once.
+worker) and they share one sim, started once: ``mrfpos sim-machine`` (its daemon owns the
+LinuxCNC and the camera; the plain ``LinuxCNCSim`` methods go through it).
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
 import os
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,9 +25,21 @@ from mrfpos.sim.linuxcnc import unavailable_reason
 
 _REASON = unavailable_reason()
 _REQUIRED = os.environ.get("MRFPOS_REQUIRE_LINUXCNC") == "1"
+# Files run in name order on the one shared sim-machine: the page's and the set-up's whole
+# runs first, on a freshly started sim; the controller's restart last.
 # Without the controller only test_controller.py is collected, and it skips with one line
 # naming the package; required (MRFPOS_REQUIRE_LINUXCNC=1), everything is collected and fails.
-collect_ignore = ["test_rs274.py", "test_loop.py"] if _REASON is not None and not _REQUIRED else []
+collect_ignore = (
+    [
+        "test_rs274.py",
+        "test_loop.py",
+        "test_sim_machine.py",
+        "test_b_setup.py",
+        "test_zz_restart.py",
+    ]
+    if _REASON is not None and not _REQUIRED
+    else []
+)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -37,71 +55,102 @@ def _linuxcnc_installed():
         pytest.fail(f"{_REASON} (MRFPOS_REQUIRE_LINUXCNC=1: the controller tests must run)")
 
 
+#: The part clamped on the shared sim-machine at start: the flat, a little off its nominal
+#: fixture pose (tests that need another part or pose ``place`` it).
+NOMINAL = np.array([120.0, 80.0, 20.0, 0.0, 0.0, 0.0])
+#: The slow touch of the session's machine file (fast feeds in tests: 100 mm/min costs a
+#: quarter of a µm in Z against 25, docs/machine.md).
+SLOW_FEED = 100.0
+START_POSE = NOMINAL + np.array([0.012, -0.008, 0.004, 0.006, -0.004, 0.08])
+
+
 @pytest.fixture(scope="session")
-def sim(tmp_path_factory):
-    """One LinuxCNC sim for the session: started and homed once, stopped at the end."""
+def sim_machine(tmp_path_factory):
+    """The one LinuxCNC of the session: ``mrfpos sim-machine`` (LinuxCNC, its camera, the
+    part at START_POSE), started and homed once, stopped at the end. Its state folder."""
     if _REASON is not None:
         pytest.fail(_REASON)
-    from mrfpos.sim.linuxcnc import LinuxCNCSim
+    from mrfpos.sim.machine import start, stop
 
-    s = LinuxCNCSim(tmp_path_factory.mktemp("linuxcnc"))
+    state = tmp_path_factory.mktemp("sim-machine")
+    start(state, "flat", START_POSE, slow_feed_mm_min=SLOW_FEED)
     try:
-        yield s
+        yield state
     finally:
-        s.close()
-
-
-#: The reference sphere of the stylus qualification: a 25 mm ball beside the part.
-SPHERE_CENTRE = np.array([260.0, 80.0, 15.0])
-SPHERE_DIAMETER = 25.0
+        stop(state)
 
 
 @pytest.fixture(scope="session")
-def stylus(sim, tmp_path_factory):
-    """The stylus qualified on the sim's reference sphere (13 touches at F25): the path of
-    its calibration JSON."""
+def sim(sim_machine):
+    """The session's LinuxCNC, driven through the sim-machine's daemon (the methods of
+    ``LinuxCNCSim``: status, set_scene, mdi, run, restart)."""
+    from mrfpos.sim.machine import SimMachineClient
+
+    return SimMachineClient(sim_machine)
+
+
+@dataclass(frozen=True)
+class Calibrated:
+    """The sim-machine's machine file with the camera calibrated and the stylus qualified
+    on it, and a set-up records database."""
+
+    machine: Path
+    calibration: Path
+    stylus: Path
+    db: Path
+
+
+@pytest.fixture(scope="session")
+def calibrated(sim, sim_machine, tmp_path_factory):
+    """``calibrate --machine`` and ``probe-calibrate run --machine`` on the sim-machine, once."""
     from mrfpos.cli import main
 
-    d = tmp_path_factory.mktemp("stylus")
-    prog = d / "stylus.ngc"
+    d = tmp_path_factory.mktemp("calibrated")
+    machine = sim_machine / "machine.toml"
+    sim.place("flat", START_POSE)  # the reference sphere among the probe's bodies
+    sim.fault("none")
+    rc = main(["calibrate", "--machine", str(machine), "--out", str(d / "cal.json")])
+    assert rc == 0, "calibrate --machine failed"
     rc = main(
-        [
-            "probe-calibrate",
-            "program",
-            "--sphere-centre",
-            ",".join(str(v) for v in SPHERE_CENTRE),
-            "--sphere-diameter",
-            str(SPHERE_DIAMETER),
-            "--tip-radius",
-            "1",
-            "--log",
-            str(d / "stylus.log"),
-            "--out",
-            str(prog),
-        ]
+        ["probe-calibrate", "run", "--machine", str(machine), "--out", str(d / "stylus.json")]
     )
-    assert rc == 0
-    sim.set_scene(
-        {
-            "tip_radius_mm": 1.0,
-            "bodies": [
-                {"kind": "sphere", "centre": SPHERE_CENTRE.tolist(), "radius": SPHERE_DIAMETER / 2}
-            ],
-        }
-    )
-    result = sim.run(prog)
-    assert result["ok"], result["errors"]
-    out = d / "stylus.json"
-    rc = main(
-        [
-            "probe-calibrate",
-            "fit",
-            str(d / "stylus.log"),
-            "--plan",
-            str(d / "stylus.plan.json"),
-            "--out",
-            str(out),
-        ]
-    )
-    assert rc == 0
-    return out
+    assert rc == 0, "probe-calibrate run --machine failed"
+    return Calibrated(machine, d / "cal.json", d / "stylus.json", d / "setup.sqlite")
+
+
+def run_setup(cal: Calibrated, part: str, out: Path, *flags: str, nominal=None):
+    """``mrfpos setup … --json``: its exit status and JSON (None if it printed none)."""
+    from mrfpos.cli import main
+
+    nominal = NOMINAL if nominal is None else nominal
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(
+            [
+                "setup",
+                "-w",
+                part,
+                "--nominal-pose",
+                ",".join(repr(float(v)) for v in nominal),
+                "--machine",
+                str(cal.machine),
+                "--calibration",
+                str(cal.calibration),
+                "--stylus",
+                str(cal.stylus),
+                "--out",
+                str(out),
+                "--db",
+                str(cal.db),
+                "--json",
+                *flags,
+            ]
+        )
+    text = buf.getvalue().strip()
+    return rc, (json.loads(text) if text else None)
+
+
+#: The reference sphere of the stylus qualification: the sim-machine's 25 mm ball beside the
+#: part.
+SPHERE_CENTRE = np.array([260.0, 80.0, 15.0])
+SPHERE_DIAMETER = 25.0

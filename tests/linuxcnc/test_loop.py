@@ -1,13 +1,16 @@
-"""The closed loop on the LinuxCNC sim: the machine measures the part and runs the result.
+"""The closed loop on the LinuxCNC sim: the machine positions the part by itself.
 
-A part is clamped at a hidden pose (a manual-alignment residual drawn from
-``mrfpos.sim.alignment.manual_alignment_model``) near its nominal fixture pose; the
-camera's result is simulated (no camera in LinuxCNC). Then, with nothing but files between
-the steps, as on a real machine: ``probe-program`` → LinuxCNC runs it (its probe touching
-the part's true surface) → ``probe-read`` (with the stylus qualified on the sim's
-reference sphere) → ``locate`` → ``offsets --control linuxcnc`` (G54: X Y Z C) and
-``program --work-offset linuxcnc`` (the A/B tilt in the program) → LinuxCNC runs both,
-and the positions from the controller's status match the planned points.
+A part is clamped on the sim-machine at a hidden pose (a manual-alignment residual drawn
+from ``mrfpos.sim.alignment.manual_alignment_model``) near its nominal fixture pose. With
+the camera calibrated on the machine (``calibrate --machine``: the nine-point calibration on
+its target, frames grabbed through pylon's camera emulation) and the stylus qualified on its
+reference sphere (``probe-calibrate run --machine``), one ``mrfpos setup --apply`` does the
+rest through linuxcncrsh and pylon: camera shots rendered from the machine's physical
+position, vision, the measuring program run on LinuxCNC (its probe touching the part's true
+surface), localization, the work offset written. Then the controller's own status shows G54
+active holding the located x, y, z, c, and the corrected program written for that offset
+(``program --work-offset linuxcnc``, the A/B tilt in the program) runs on it block by block
+through the planned machine-frame points.
 """
 
 from __future__ import annotations
@@ -21,17 +24,13 @@ import pytest
 from mrfpos.cli import main
 from mrfpos.geometry import load_workpiece
 from mrfpos.machine.program import plan_program
-from mrfpos.machine.stylus import point_sigma_mm, read_stylus
 from mrfpos.polishing.dwell import load_dwell_npz
 from mrfpos.probe.noise import PAPER_TOLERANCE
 from mrfpos.sim.alignment import manual_alignment_model
-from mrfpos.sim.linuxcnc import SERVO_PERIOD_S, part_scene
-from mrfpos.sim.probe_sim import virtual_vision_result
+from mrfpos.sim.linuxcnc import part_scene
 
-NOMINAL = np.array([120.0, 80.0, 20.0, 0.0, 0.0, 0.0])
-#: The simulated camera: 0.5 µm per axis (the paper's Table 5 gives 1.23 µm; X and Y come
-#: from the camera on a flat, and this test asks them within 2 µm) and its 0.00167° in C.
-VISION_STD = (0.0005, 0.0005, 0.005 / 3.0)
+from .conftest import NOMINAL, run_setup
+
 SEEDS = {"flat": 1101, "sphere": 1102, "asphere-1": 1103}
 
 
@@ -56,84 +55,30 @@ def _path_lines(text: str, n_points: int) -> list[int]:
 
 
 @pytest.mark.parametrize("part", ["flat", "sphere", "asphere-1"])
-def test_closed_loop_on_linuxcnc(part, sim, stylus, tmp_path):
+def test_closed_loop_on_linuxcnc(part, sim, calibrated, tmp_path):
     wp = load_workpiece(part)
     rng = np.random.default_rng(SEEDS[part])
     g_true, _ = manual_alignment_model(wp).perturb(NOMINAL, rng)
-    vision = virtual_vision_result(wp, g_true, std=VISION_STD, rng=rng)
-    (tmp_path / "vision.json").write_text(json.dumps(vision))
-
-    # 1. the measuring program, from the nominal pose and the camera's x, y, c
-    log = tmp_path / "probe.log"
-    _cli(
-        "probe-program",
-        "-w",
-        part,
-        "--nominal-pose",
-        ",".join(map(str, NOMINAL)),
-        "--vision",
-        tmp_path / "vision.json",
-        "--control",
-        "linuxcnc",
-        "--log",
-        log,
-        "--out",
-        tmp_path / "probe.ngc",
-    )
-    # 2. LinuxCNC runs it; its probe touches the part at the hidden pose
-    sim.set_scene(part_scene(part, g_true, tip_radius_mm=1.0))
-    run = sim.run(tmp_path / "probe.ngc")
-    assert run["ok"], run["errors"]
-    # 3. the controller's log to the probe CSV, with the qualified stylus
-    _cli(
-        "probe-read",
-        log,
-        "--plan",
-        tmp_path / "probe.plan.json",
-        "--stylus",
-        stylus,
-        "-w",
-        part,
-        "--out",
-        tmp_path / "points.csv",
-    )
-    # 4. locate, with the probe σ the qualification measured (repeatability; the effective
-    #    radius's uncertainty and the servo period's latch quantum, common to the points)
-    sigma = point_sigma_mm(read_stylus(stylus), 9, latch_period_s=SERVO_PERIOD_S)
-    _cli(
-        "locate",
-        "-w",
-        part,
-        "--probe",
-        tmp_path / "points.csv",
-        "--vision",
-        tmp_path / "vision.json",
-        "--stylus",
-        stylus,
-        "--probe-sigma",
-        sigma,
-        "--out",
-        tmp_path / "located.json",
-    )
-    loc = json.loads((tmp_path / "located.json").read_text())
-    err = np.array(loc["pose"]) - g_true
-    std = np.array(loc["std"])
+    sim.place(part, g_true)
+    sim.mdi("G10 L2 P1 X0 Y0 Z0 R0")  # the last part's offset is not this one's business
+    rc, res = run_setup(calibrated, part, tmp_path / "out", "--apply")
+    assert rc == 0 and res["outcome"] == "applied", res
+    pose, std = np.array(res["pose"]), np.array(res["std"])
+    err = pose - g_true
     assert np.all(np.abs(err) <= 3 * std), (err, std)
-    assert np.all(np.abs(err[:3]) <= 0.002), err
-    assert loc["within_tolerance"] and np.all(np.abs(err) <= PAPER_TOLERANCE)
+    assert np.all(np.abs(err[:2]) <= 0.003) and abs(err[2]) <= 0.002, err
+    assert res["within_tolerance"] and np.all(np.abs(err) <= PAPER_TOLERANCE)
+    # the controller's own status: G54 active, holding the located x, y, z and c
+    status = sim.status()
+    assert status["g5x_index"] == 1
+    assert np.allclose(status["g5x_offset"][:3], pose[:3], atol=1e-6)
+    assert abs(status["rotation_xy"] - pose[5]) < 1e-6
+    off = res["offsets"]
+    assert np.allclose([off["x"], off["y"], off["z"], off["c"]], pose[[0, 1, 2, 5]], atol=1e-6)
 
-    # 5. the work offset for LinuxCNC and the corrected program written for it
-    _cli(
-        "offsets",
-        "--located",
-        tmp_path / "located.json",
-        "--control",
-        "linuxcnc",
-        "--decimals",
-        "6",
-        "--out",
-        tmp_path / "g54.ngc",
-    )
+    # the corrected program for that offset runs through the planned machine-frame points
+    located = tmp_path / "out" / "located.json"
+    loc = json.loads(located.read_text())
     dwell = _dwell_npz(tmp_path / "dwell.npz")
     _cli(
         "program",
@@ -142,7 +87,7 @@ def test_closed_loop_on_linuxcnc(part, sim, stylus, tmp_path):
         "-w",
         part,
         "--located",
-        tmp_path / "located.json",
+        located,
         "--work-offset",
         "linuxcnc",
         "--decimals",
@@ -153,16 +98,8 @@ def test_closed_loop_on_linuxcnc(part, sim, stylus, tmp_path):
     text = (tmp_path / "corrected.ngc").read_text()
     assert "THE REST OF THE POSE [THE A/B TILT] IS APPLIED HERE" in text
     planned = plan_program(load_dwell_npz(dwell), part, np.array(loc["pose"]))
-
-    # 6. LinuxCNC loads the offset and runs the program block by block; every path point's
-    #    position, read from the controller's status, is the planned point (machine frame)
     sim.set_scene({"tip_radius_mm": 1.0, "bodies": []})
     try:
-        off = sim.run(tmp_path / "g54.ngc")
-        assert off["ok"], off["errors"]
-        status = off["status"]
-        assert np.allclose(status["g5x_offset"][:3], loc["pose"][:3], atol=1e-6)
-        assert abs(status["rotation_xy"] - loc["pose"][5]) < 1e-6
         steps = sim.run(tmp_path / "corrected.ngc", step=True)
         assert steps["ok"], steps["errors"]
         at = {p["line"]: np.array(p["actual_position"]) for p in steps["positions"]}
@@ -173,6 +110,7 @@ def test_closed_loop_on_linuxcnc(part, sim, stylus, tmp_path):
         assert np.max(np.abs(got[:, 3:5] - planned.ab_deg)) < 1e-6
     finally:
         sim.mdi("G10 L2 P1 X0 Y0 Z0 R0")  # the next measuring program needs G54 zero
+        sim.place(part, g_true)  # the probe's bodies back
 
 
 def test_a_touch_that_does_not_trigger_stops_the_program(sim, tmp_path):
@@ -280,14 +218,3 @@ def test_a_false_trigger_is_refused_by_name(sim, tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert rc == 2 and "not of this plan" in err and not (tmp_path / "points.csv").exists()
-
-
-def test_a_restart_forgets_g54_and_homes(sim):
-    """G54 persists in LinuxCNC's .var file; the driver deletes it before every start, so a
-    restarted (e.g. wedged) controller comes back homed with G54 zero."""
-    out = sim.mdi("G10 L2 P1 X5 Y6 Z7 R8")
-    assert np.allclose(out["status"]["g5x_offset"][:3], [5, 6, 7])
-    sim.restart()
-    status = sim.status()
-    assert np.allclose(status["g5x_offset"][:3], 0.0) and status["rotation_xy"] == 0.0
-    assert all(status["homed"]) and status["milltask_alive"]

@@ -37,7 +37,7 @@ def test_each_control_s_log_gives_back_the_ball_centres(tmp_path, control):
     assert np.max(np.abs(reading.points - truth)) < tol
     assert np.allclose(reading.approach, plan.approach)
     assert np.max(reading.lateral_mm) < 1e-4
-    out = reading.write_csv(tmp_path / "p.csv")
+    out = reading.write(tmp_path / "p.csv")["points"]
     pts, appr = read_probe_csv(out)
     assert np.max(np.abs(pts - truth)) < tol and appr is not None
     assert "nominal 1 mm" in reading.tip_radius_source and "no stylus" in reading.tip_radius_source

@@ -66,7 +66,8 @@ def test_qualification_recovers_the_effective_radius(tmp_path):
     assert np.allclose(cal.centre_offset_mm, 0, atol=1e-6)
     assert cal.feed_mm_min == 25.0
     out = write_stylus(tmp_path / "stylus.json", cal)
-    assert read_stylus(out)["effective_radius_mm"] == cal.effective_radius_mm
+    back = read_stylus(out)  # the record reads back exactly what it wrote
+    assert back.to_dict() == cal.to_dict() and back.effective_radius_mm == cal.effective_radius_mm
     # a common radius error spreads over n points: the mean's variance is σ²/n + σ_r²
     n = 9
     s = cal.probe_sigma_mm(n)

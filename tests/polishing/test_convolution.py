@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from mrfpos.polishing._grid import Convolver, SimGrid
+from mrfpos.polishing.pose_removal import removal_map
 from mrfpos.polishing.removal import MeasuredRemoval, MRFRemoval
-from mrfpos.polishing.simulate import removal_map
 
 
 def _direct(field, kernel):

@@ -24,7 +24,7 @@ from mrfpos.polishing.dwell import (
     solve_lsq_linear,
     solve_newton,
 )
-from mrfpos.polishing.simulate import plan_polishing
+from mrfpos.polishing.plan import plan_polishing
 
 
 @pytest.fixture(scope="module")
@@ -311,7 +311,7 @@ def test_projection_onto_the_budget(n, seed, frac, capped):
 
 def test_replan_starts_newton_from_the_plan(small_plan):
     """A re-plan for a neighbouring target, warm or cold, reaches the same residual."""
-    from mrfpos.polishing.simulate import replan
+    from mrfpos.polishing.plan import replan
 
     X, Y = small_plan.grid.grid()
     target = small_plan.initial_nm + 0.5 * np.cos(X / 3.0) * np.sin(Y / 4.0)
@@ -327,8 +327,8 @@ def test_kernel_spectra_pad_the_kernel_of_each_level(small_spot):
     """A level's kernel sampled once serves every larger window: the spectra match a
     kernel sampled on that window (the spot's support lies inside its own shape)."""
     from mrfpos.polishing._grid import Convolver
+    from mrfpos.polishing.pose_removal import KernelSpectra
     from mrfpos.polishing.removal import TransformedRemoval
-    from mrfpos.polishing.simulate import KernelSpectra
 
     for spot in (small_spot, TransformedRemoval(small_spot, width_scale=1.1, asymmetry=0.05)):
         cache = KernelSpectra(spot, 0.25)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mrfpos.polishing import default_surface_map, plan_polishing, simulate
-from mrfpos.polishing.tolerance import PAPER_ETA
+from mrfpos.polishing.sweeps import PAPER_ETA
 
 
 def test_x_and_c_against_figure_4(flat_plan_1mm):

@@ -20,8 +20,9 @@ from mrfpos.polishing import (
     simulate_trials,
 )
 from mrfpos.polishing.motion import execute_raster
-from mrfpos.polishing.process import SOURCES, measurement_error, raster_ripple, registered
-from mrfpos.polishing.simulate import _case_stats
+from mrfpos.polishing.plan import actual_removal, residual_stats
+from mrfpos.polishing.process import SOURCES
+from mrfpos.polishing.realization import measurement_error, raster_ripple, registered
 
 #: Only a long-correlated rate fluctuation: a constant factor over the run (no clock).
 CONSTANT_RATE = dataclasses.replace(
@@ -32,7 +33,8 @@ CONSTANT_RATE = dataclasses.replace(
 def test_no_process_model_polishes_exactly_as_the_plan(small_plan):
     trial = realize(None, small_plan, 0)
     for g in ([0.1, 0, 0, 0, 0, 0], [0, 0, 0.003, 0.002, 0, 1.0]):
-        assert trial.stats(g) == _case_stats(small_plan, np.array(g), 0.0)
+        H, _ = actual_removal(small_plan, g)
+        assert trial.stats(g) == residual_stats(small_plan.initial_nm - H, small_plan.objective)
     assert trial.ideal_stats == small_plan.ideal
 
 
@@ -72,11 +74,19 @@ def test_switching_a_source_off_keeps_the_others_draws(small_plan):
 def test_every_source_raises_the_floor_and_all_together_most(small_plan):
     base = small_plan.ideal[0]
     m = ProcessModel()
-    alone = {s: realize(m.without(*(o for o in SOURCES if o != s)), small_plan, 0) for s in SOURCES}
-    for s, trial in alone.items():
-        assert trial.ideal_stats[0] >= base * (1 - 1e-6), s
-    full = np.mean([realize(m, small_plan, k).ideal_stats[0] for k in range(3)])
-    assert full > max(t.ideal_stats[0] for t in alone.values()) * 0.9
+    for k in range(3):  # the same trial: each source keeps its draws when the others are off
+        alone = {
+            s: realize(m.without(*(o for o in SOURCES if o != s)), small_plan, k).ideal_stats[0]
+            for s in SOURCES
+        }
+        for s, rms in alone.items():
+            assert rms >= base * (1 - 1e-6), (k, s)
+        full = realize(m, small_plan, k).ideal_stats[0]
+        # all together raise it most, and (independent errors) in quadrature: the excess
+        # variances of the sources alone add up to the whole's, within 10 %
+        assert full > max(alone.values()), k
+        quadrature = np.sqrt(base**2 + sum(r**2 - base**2 for r in alone.values()))
+        assert full == pytest.approx(quadrature, rel=0.1), k
     assert full > 2 * base
 
 

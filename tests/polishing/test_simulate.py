@@ -12,7 +12,7 @@ from mrfpos.polishing import (
     plan_polishing,
     simulate,
 )
-from mrfpos.polishing.simulate import actual_removal
+from mrfpos.polishing.plan import actual_removal
 from mrfpos.surface.map import SurfaceMap
 
 

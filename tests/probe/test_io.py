@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mrfpos import InputError
-from mrfpos.probe.io import read_probe_csv, read_vision_json, write_probe_csv
+from mrfpos.probe.io import read_probe_csv, write_probe_csv
+from mrfpos.probe.records import read_vision
 
 
 def test_round_trip_and_extra_columns(tmp_path):
@@ -50,19 +51,20 @@ def test_missing_files(tmp_path):
     with pytest.raises(InputError, match="no such probe file"):
         read_probe_csv(tmp_path / "nope.csv")
     with pytest.raises(InputError, match="no such vision file"):
-        read_vision_json(tmp_path / "nope.json")
+        read_vision(tmp_path / "nope.json")
 
 
 def test_vision_json(tmp_path):
     p = tmp_path / "v.json"
     p.write_text(json.dumps({"x": 1, "y": 2, "c": 0.5, "std": [0.001, 0.001, 0.002], "extra": 1}))
-    assert read_vision_json(p)["extra"] == 1
+    v = read_vision(p)  # an extra key is allowed
+    assert (v.x, v.y, v.c, v.std) == (1.0, 2.0, 0.5, (0.001, 0.001, 0.002))
     p.write_text("{not json")
     with pytest.raises(InputError, match="not valid JSON"):
-        read_vision_json(p)
+        read_vision(p)
     p.write_text(json.dumps({"x": 1, "y": 2, "c": 0.5, "std": [0.001, 0.001]}))
     with pytest.raises(InputError, match=r"v\.json: std"):
-        read_vision_json(p)
+        read_vision(p)
 
 
 finite = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)

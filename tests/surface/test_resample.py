@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from mrfpos.errors import InputError
 from mrfpos.surface.map import SurfaceMap
-from mrfpos.surface.resample import crop, fill_dropouts, resample, resample_to, sample
+from mrfpos.surface.resampling import crop, fill_dropouts, resample, resample_to, sample
 
 
 def plane_map(n=41, dx=0.5, holes=None):

@@ -14,7 +14,7 @@ import sys
 
 import typer
 
-from .._io import input_guard
+from .._io import Terminated, input_guard
 from .._version import __version__
 from ..errors import InputError
 
@@ -72,6 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mrfpos: interrupted", file=sys.stderr)
         return 130
+    except Terminated as exc:  # SIGTERM or SIGHUP while a set of outputs was written
+        print(f"mrfpos: interrupted (signal {exc.signum})", file=sys.stderr)
+        return 128 + exc.signum
     except Exception as exc:  # the CLI's last line of defence
         if _is_click_error(exc):
             if type(exc).__name__ == "NoArgsIsHelpError":

@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
+import typer
 from rich.console import Console
 
 from .._io import to_jsonable
@@ -46,3 +47,46 @@ def progress_steps(first: str) -> Iterator[Callable[[str], None]]:
     ) as progress:
         task = progress.add_task(first, total=None)
         yield lambda label: progress.update(task, description=label)
+
+
+def _option_name(param: Any) -> str:
+    opts = [o for o in getattr(param, "opts", ()) if o.startswith("--")]
+    return opts[0] if opts else f"--{getattr(param, 'name', 'option')}"
+
+
+def checked(
+    quantity: str | None = None, *, count: str | None = None, positive: bool = False
+) -> Callable[..., Any]:
+    """A typer callback holding an option against :mod:`mrfpos._limits`: a physical
+    ``quantity`` (finite, in its range, > 0 with ``positive``) or a ``count`` (an
+    integer in its bounds). A refusal is the CLI's one-line InputError naming the
+    option, raised while the options are parsed: before anything is read or written."""
+    from .._limits import check_count, check_option
+
+    def callback(ctx: typer.Context, param: typer.CallbackParam, value: Any) -> Any:
+        if value is None or ctx.resilient_parsing:
+            return value
+        where = _option_name(param)
+        if count is not None:
+            return check_count(count, value, where)
+        return check_option(quantity, value, where, positive=positive)  # type: ignore[arg-type]
+
+    # what the option is held to, for the tests and the documentation
+    callback.limit = (quantity, count, positive)  # type: ignore[attr-defined]
+    return callback
+
+
+def checked_text(check: Callable[[str, str], str]) -> Callable[..., Any]:
+    """A typer callback running ``check(text, option)`` on a text option (or on each
+    entry of a repeatable one)."""
+
+    def callback(ctx: typer.Context, param: typer.CallbackParam, value: Any) -> Any:
+        if value is None or ctx.resilient_parsing:
+            return value
+        where = _option_name(param)
+        if isinstance(value, list | tuple):
+            return [check(v, f"{where}[{k}]") for k, v in enumerate(value)]
+        return check(value, where)
+
+    callback.text_check = check  # type: ignore[attr-defined]
+    return callback

@@ -11,7 +11,7 @@ from rich.table import Table
 from .._io import check_output_folder, output_folder, write_json_atomic
 from ..errors import InputError
 from ..geometry.workpiece import SHIPPED_WORKPIECES
-from ._common import console, emit_json, progress_steps, to_jsonable
+from ._common import checked, console, emit_json, progress_steps, to_jsonable
 
 
 def _table(title: str, header: list[str], rows: list[list[object]]) -> Table:
@@ -43,7 +43,9 @@ def _check_folder(folder: Path) -> None:
 
 def demo_command(
     out: Path = typer.Option(None, "--out", help="Folder for summary.json, report.html, PNGs."),
-    seed: int = typer.Option(0, "--seed", help="Seeds the hidden poses, noise and maps."),
+    seed: int = typer.Option(
+        0, "--seed", help="Seeds the hidden poses, noise and maps.", callback=checked(count="seed")
+    ),
     parts: str = typer.Option(
         ",".join(SHIPPED_WORKPIECES), "--parts", help="Comma-separated workpieces to run."
     ),
@@ -63,9 +65,17 @@ def demo_command(
         "default", "--process", help="Process model of the polishing ('none': positioning only)."
     ),
     trials: int = typer.Option(
-        None, "--trials", help="Process realisations per part (default 8; --fast: 3)."
+        None,
+        "--trials",
+        help="Process realisations per part (default 8; --fast: 3).",
+        callback=checked(count="trials"),
     ),
-    workers: int = typer.Option(None, "--workers", help="Local worker processes (default: all)."),
+    workers: int = typer.Option(
+        None,
+        "--workers",
+        help="Local worker processes (default: all).",
+        callback=checked(count="workers"),
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """Self-positioning of the paper's three parts and the §4 polishing experiment."""

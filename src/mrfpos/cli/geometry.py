@@ -17,8 +17,8 @@ from ..geometry import (
     normal_error_sweep,
     parse_pose,
 )
-from ..geometry.normal_error import PAPER_COMBINED_UM, PAPER_FIG7
-from ._common import WORKPIECE_HELP, console, emit_json
+from ..geometry.contour import PAPER_COMBINED_UM, PAPER_FIG7
+from ._common import WORKPIECE_HELP, checked, console, emit_json
 
 
 def normal_error_command(
@@ -26,7 +26,9 @@ def normal_error_command(
     pose: str = typer.Option(
         None, "--pose", help="Positioning error x,y,z,a,b,c (mm, deg), e.g. 0.01,0,0,0,0,0."
     ),
-    grid: float = typer.Option(0.5, "--grid", help="Grid spacing, mm."),
+    grid: float = typer.Option(
+        0.5, "--grid", help="Grid spacing, mm.", callback=checked("pixel_mm")
+    ),
     tool_axis: str = typer.Option("normal", "--tool-axis", help="normal (five-axis) or z."),
     sweep: bool = typer.Option(
         False, "--sweep", help="Sweep each DOF over the paper's Table 2 (Fig. 7e/f)."

@@ -11,8 +11,9 @@ import typer
 
 from ..errors import InputError
 from ..geometry import parse_pose
+from ..machine.blocks import check_block, check_name
 from ..machine.defaults import CLEARANCE_MM, DECIMALS, MAX_FEED_MM_MIN
-from ._common import WORKPIECE_HELP, console, emit_json, progress_steps
+from ._common import WORKPIECE_HELP, checked, checked_text, console, emit_json, progress_steps
 
 
 def _parse_std(text: str | None) -> np.ndarray | None:
@@ -24,20 +25,41 @@ def _parse_std(text: str | None) -> np.ndarray | None:
     return std
 
 
-def _pose_args(pose: str | None, std: str | None, located: Path | None):  # type: ignore[no-untyped-def]
-    from ..probe.io import load_pose_json
+def _located(pose: str | None, std: str | None, located: Path | None, workpiece=None):  # type: ignore[no-untyped-def]
+    """The located pose of ``--located`` (checked to be of ``workpiece``: a file without a
+    digest is taken with a warning; a pose whose own verdict is false is refused: a program
+    or an offset from it would put its error into the part) or of ``--pose``; ``--std``
+    replaces its std."""
+    import dataclasses
+
+    from ..probe.records import LocatedPose
+    from ..workflow.steps import read_located
 
     if located is not None:
         if pose is not None:
             raise InputError("--located and --pose: give one of them")
-        g, s, cov = load_pose_json(located)
-        return g, (_parse_std(std) if std is not None else s), cov
+        loc, warnings = read_located(located, workpiece)
+        if loc.within_tolerance is False:
+            raise InputError(
+                f"{located}: the located pose is not within tolerance "
+                f"({loc.reason or 'its verdict says so'}); give --pose to use it anyway"
+            )
+        for w in warnings:
+            console.print(f"[yellow]warning: {w}")
+        return loc if std is None else dataclasses.replace(loc, std=_parse_std(std))
     if pose is None:
         raise InputError("--pose: required (x,y,z,a,b,c in mm and deg), or --located LOC.json")
-    return parse_pose(pose), _parse_std(std), None
+    return LocatedPose(pose=parse_pose(pose), std=_parse_std(std))
 
 
 LOCATED_HELP = "Localization result JSON (mrfpos locate --json): pose, std, covariance."
+
+
+def _clearance_checked(ctx: typer.Context, param: typer.CallbackParam, value: float) -> float:
+    return value if value == 0 else checked("move_mm")(ctx, param, value)
+
+
+_clearance_checked.limit = ("move_mm", None, False)  # type: ignore[attr-defined]  # or 0
 
 
 def program_command(
@@ -54,28 +76,47 @@ def program_command(
     five_axis: bool = typer.Option(
         True, "--five-axis/--three-axis", help="Tool along the surface normal (A, B) or +Z."
     ),
-    max_feed: float = typer.Option(MAX_FEED_MM_MIN, "--max-feed", help="Maximum feed, mm/min."),
+    max_feed: float = typer.Option(
+        MAX_FEED_MM_MIN, "--max-feed", help="Maximum feed, mm/min.", callback=checked("feed_mm_min")
+    ),
     max_accel: float = typer.Option(
-        None, "--max-accel", help="Path acceleration, mm/s² (estimates the dwell error)."
+        None,
+        "--max-accel",
+        help="Path acceleration, mm/s² (estimates the dwell error).",
+        callback=checked("accel_mm_s2"),
     ),
     feed_mode: str = typer.Option(
         "per-minute", "--feed-mode", help="per-minute (G94, F mm/min) or inverse-time (G93)."
     ),
     raster_axis: str = typer.Option("x", "--raster-axis", help="Raster lines along x or y."),
-    subdivide: int = typer.Option(1, "--subdivide", help="Moves per dwell cell."),
+    subdivide: int = typer.Option(
+        1, "--subdivide", help="Moves per dwell cell.", callback=checked(count="subdivide")
+    ),
     min_dwell: str = typer.Option(
         "raise", "--min-dwell", help="Dwell below the machine's minimum: raise or offset."
     ),
     decimals: int = typer.Option(
-        DECIMALS, "--decimals", help="Decimals of coordinates and angles."
+        DECIMALS,
+        "--decimals",
+        help="Decimals of coordinates and angles (≥ 3, and fine enough for the grid step).",
+        callback=checked(count="decimals"),
     ),
     clearance: float = typer.Option(
-        CLEARANCE_MM, "--clearance", help="Approach/retract distance, mm."
+        CLEARANCE_MM,
+        "--clearance",
+        help="Approach/retract distance, mm (0: none).",
+        callback=_clearance_checked,
     ),
     preamble: list[str] = typer.Option(
-        None, "--preamble", help="Extra block after the set-up (repeatable), e.g. 'G43.4 H1'."
+        None,
+        "--preamble",
+        help="Extra block after the set-up (repeatable), e.g. 'G43.4 H1': no motion, no "
+        "program flow, no comment with a comma.",
+        callback=checked_text(check_block),
     ),
-    job_name: str = typer.Option("", "--job-name", help="Job identity for the header."),
+    job_name: str = typer.Option(
+        "", "--job-name", help="Job identity for the header.", callback=checked_text(check_name)
+    ),
     work_offset: str = typer.Option(
         None,
         "--work-offset",
@@ -88,25 +129,25 @@ def program_command(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
 ) -> None:
     """Corrected raster program (ISO G-code) of a dwell map on the located part."""
-    from ..machine.program import MachineLimits, plan_program
-    from ..polishing.dwell import load_dwell_npz
+    from ..geometry import load_workpiece
+    from ..machine.program import MachineLimits
+    from ..workflow.steps import corrected_program
 
     if dwell is None:
         raise InputError("--dwell: required (an .npz with x_mm, y_mm, dwell_s)")
     if workpiece is None:
         raise InputError("--workpiece: required (a TOML file or flat, sphere, asphere-1)")
-    g, s, cov = _pose_args(pose, std, located)
+    wp = load_workpiece(workpiece)
+    loc = _located(pose, std, located, wp)
+    g = loc.pose
     if out.exists() and out.is_dir():
         raise InputError(f"--out: {out} is a folder")
     if work_offset not in (None, "linuxcnc"):
         raise InputError(f"--work-offset: expected linuxcnc, got {work_offset!r}")
-    grid = load_dwell_npz(dwell)
-    program = plan_program(
-        grid,
-        workpiece,
-        g,
-        std=s,
-        covariance=cov,
+    program = corrected_program(
+        dwell,
+        wp,
+        loc,
         five_axis=five_axis,
         limits=MachineLimits(max_feed, max_accel),
         raster_axis=raster_axis,  # type: ignore[arg-type]
@@ -179,19 +220,27 @@ def offsets_command(
     index: int = typer.Option(
         1, "--index", help="Fanuc/LinuxCNC work offset (1 = G54), Siemens frame, Heidenhain row."
     ),
-    decimals: int = typer.Option(DECIMALS, "--decimals", help="Decimals of every value."),
+    decimals: int = typer.Option(
+        DECIMALS, "--decimals", help="Decimals of every value.", callback=checked(count="decimals")
+    ),
+    workpiece: str = typer.Option(
+        None,
+        "--workpiece",
+        "-w",
+        help="Check that --located is a pose of this part. " + WORKPIECE_HELP,
+    ),
     out: Path = typer.Option(None, "--out", "-o", help="File to write (default: stdout)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Show what would be written."),
 ) -> None:
     """The located pose as a work offset for a machine control (or the 4 × 4 matrix)."""
-    from ..machine.offsets import format_offset
+    from ..workflow.steps import work_offsets
 
-    g, s, cov = _pose_args(pose, std, located)
+    loc = _located(pose, std, located, workpiece)
     if control is None:
         raise InputError("--control: required (fanuc, siemens, heidenhain, linuxcnc or json)")
     if out is not None and out.exists() and out.is_dir():
         raise InputError(f"--out: {out} is a folder")
-    text = format_offset(g, control, index=index, decimals=decimals, std=s, covariance=cov)
+    text = work_offsets(loc, [control], index=index, decimals=decimals)[control]
     if out is None or dry_run:
         if dry_run and out is not None:
             console.print(f"would write {out}:")
@@ -234,8 +283,8 @@ def run_command(
 ) -> None:
     """Run a self-positioning job from its files: vision, localization, dwell plan,
     corrected program and work offsets, with summary.json and report.html."""
-    from ..machine.job import load_job
-    from ..machine.run import prepare_job, run_job
+    from ..workflow.job import load_job
+    from ..workflow.run import prepare_job, run_job
 
     if out is not None and out.exists() and not out.is_dir():
         raise InputError(f"--out: {out} exists and is not a folder")
@@ -255,7 +304,7 @@ def run_command(
                 "written": False,
             }
         else:
-            from ..report.run import write_job_outputs
+            from ..workflow.outputs import write_job_outputs
 
             result = run_job(job, step=step, inputs=inputs, tolerance=tolerance)
             files = write_job_outputs(result, step=step)
@@ -305,7 +354,7 @@ def _print_dry_run(job, inputs, names) -> None:  # type: ignore[no-untyped-def]
 
 
 def _print_run(result, files) -> None:  # type: ignore[no-untyped-def]
-    from ..report.run import (
+    from ..workflow.outputs import (
         POSE_HEADER,
         PREDICTION_HEADER,
         pose_rows,

@@ -11,7 +11,7 @@ from rich.table import Table
 from ..errors import InputError
 from ..geometry.pose import parse_pose
 from ..geometry.workpiece import load_workpiece
-from ._common import WORKPIECE_HELP, console, emit_json, to_jsonable
+from ._common import WORKPIECE_HELP, checked, console, emit_json, to_jsonable
 
 SURFACE_HELP = (
     "Initial surface error: a map file (any format mrfpos reads), or 'default' "
@@ -27,21 +27,36 @@ REMOVAL_HELP = (
 _WORKPIECE_OPT = typer.Option("flat", "--workpiece", "-w", help=WORKPIECE_HELP)
 _SURFACE_OPT = typer.Option("default", "--surface", "-s", help=SURFACE_HELP)
 _REMOVAL_OPT = typer.Option("mrf", "--removal", "-r", help=REMOVAL_HELP)
-_DEPTH_OPT = typer.Option(None, "--depth", help="Nominal indentation depth, mm.")
-_SPACING_OPT = typer.Option(0.5, "--spacing", help="Dwell-point spacing, mm.")
+_DEPTH_OPT = typer.Option(
+    None, "--depth", help="Nominal indentation depth, mm.", callback=checked("length_mm")
+)
+_SPACING_OPT = typer.Option(
+    0.5, "--spacing", help="Dwell-point spacing, mm.", callback=checked("pixel_mm")
+)
 _CA_OPT = typer.Option(
-    0.95, "--clear-aperture", help="Evaluated fraction of the aperture diameter."
+    0.95,
+    "--clear-aperture",
+    help="Evaluated fraction of the aperture diameter.",
+    callback=checked("fraction"),
 )
 _FIT_OPT = typer.Option(
     False, "--fit/--no-fit", help="Scale a measured map laterally onto the part's aperture."
 )
-_RMS_OPT = typer.Option(None, "--surface-rms", help="Scale the map to this RMS, nm.")
+_RMS_OPT = typer.Option(
+    None,
+    "--surface-rms",
+    help="Scale the map to this RMS, nm.",
+    callback=checked("height_nm", positive=True),
+)
 _METHOD_OPT = typer.Option(
     "newton", "--method", help="Dwell solver: newton (default), apg, lbfgsb, inverse-filter."
 )
 _AXIS_OPT = typer.Option("normal", "--tool-axis", help="normal (five-axis) or z.")
 _SMOOTH_OPT = typer.Option(
-    1e-3, "--smoothing", help="Dwell smoothness weight (0: best residual, more dwell)."
+    1e-3,
+    "--smoothing",
+    help="Dwell smoothness weight (0: best residual, more dwell).",
+    callback=checked("weight"),
 )
 _JSON_OPT = typer.Option(False, "--json", help="Print the result as JSON on stdout.")
 _PLOT_OPT = typer.Option(None, "--plot", help="Folder for figures.")
@@ -53,9 +68,14 @@ PROCESS_HELP = (
 )
 _PROCESS_OPT = typer.Option("default", "--process", help=PROCESS_HELP)
 _TRIALS_OPT = typer.Option(
-    10, "--trials", help="Realisations of the process model (mean and spread; 1 without)."
+    10,
+    "--trials",
+    help="Realisations of the process model (mean and spread; 1 without; ≤ 10000).",
+    callback=checked(count="trials"),
 )
-_SEED_OPT = typer.Option(None, "--seed", help="Seed of the process model (default 0).")
+_SEED_OPT = typer.Option(
+    None, "--seed", help="Seed of the process model (default 0).", callback=checked(count="seed")
+)
 _CMODE_OPT = typer.Option(
     "part",
     "--c-mode",
@@ -65,7 +85,12 @@ _CMODE_OPT = typer.Option(
 _SCHED_OPT = typer.Option(
     None, "--scheduler", help="Dask scheduler address (tcp://host:8786); default: local."
 )
-_WORKERS_OPT = typer.Option(None, "--workers", help="Local worker processes (default: all).")
+_WORKERS_OPT = typer.Option(
+    None,
+    "--workers",
+    help="Local worker processes (default: all).",
+    callback=checked(count="workers"),
+)
 
 
 def _surface(spec: str | None, aperture_mm: float, pixel_mm: float, fit: bool, rms: float | None):
@@ -151,7 +176,10 @@ def simulate_command(
         "0,0,0,0,0,0", "--pose-error", "-g", help="Positioning error x,y,z,a,b,c (mm, deg)."
     ),
     normal_offset: float = typer.Option(
-        0.0, "--normal-offset", help="Extra uniform depth error, mm (+ deeper)."
+        0.0,
+        "--normal-offset",
+        help="Extra uniform depth error, mm (+ deeper).",
+        callback=checked("offset_mm"),
     ),
     depth: float = _DEPTH_OPT,
     spacing: float = _SPACING_OPT,
@@ -159,10 +187,16 @@ def simulate_command(
     fit: bool = _FIT_OPT,
     surface_rms: float = _RMS_OPT,
     max_feed: float = typer.Option(
-        None, "--max-feed", help="Maximum feed, mm/min (gives the minimum dwell)."
+        None,
+        "--max-feed",
+        help="Maximum feed, mm/min (gives the minimum dwell).",
+        callback=checked("feed_mm_min"),
     ),
     min_feed: float = typer.Option(
-        None, "--min-feed", help="Minimum feed, mm/min (gives the maximum dwell)."
+        None,
+        "--min-feed",
+        help="Minimum feed, mm/min (gives the maximum dwell).",
+        callback=checked("feed_mm_min"),
     ),
     method: str = _METHOD_OPT,
     tool_axis: str = _AXIS_OPT,
@@ -178,10 +212,9 @@ def simulate_command(
 ) -> None:
     """Polish a part that sits at G(pose error) with a dwell planned for the nominal pose,
     in ``--trials`` realisations of the process model (mean and spread)."""
-    from ..polishing.process import simulate_trials
+    from ..polishing.plan import plan_options_for, plan_polishing
     from ..polishing.removal import load_removal
-    from ..polishing.simulate import plan_polishing
-    from ..polishing.tolerance import plan_options_for
+    from ..polishing.trials import simulate_trials
 
     wp = load_workpiece(workpiece)
     g = parse_pose(pose_error, what="--pose-error")
@@ -333,9 +366,9 @@ def tolerance_command(
 ) -> None:
     """Sweep each DOF's positioning error: η, the 80 % thresholds and the budget (paper §2)."""
     from .._io import write_json_atomic
+    from ..polishing.plan import plan_options_for, plan_polishing
     from ..polishing.removal import load_removal
-    from ..polishing.simulate import plan_polishing
-    from ..polishing.tolerance import default_sweeps, plan_options_for, tolerance
+    from ..polishing.sweeps import default_sweeps, tolerance
 
     wp = load_workpiece(workpiece)
     rem = load_removal(removal)
@@ -345,8 +378,8 @@ def tolerance_command(
     names = _parse_dofs(dofs)
     sweeps = default_sweeps(wp)
     if names is not None:
-        from ..geometry.normal_error import TABLE2_MAGNITUDES
-        from ..polishing.tolerance import PAPER_C_DEG, PAPER_NORMAL_MM
+        from ..geometry.contour import TABLE2_MAGNITUDES
+        from ..polishing.sweeps import PAPER_C_DEG, PAPER_NORMAL_MM
 
         fallback = {**TABLE2_MAGNITUDES, "c": PAPER_C_DEG, "normal": PAPER_NORMAL_MM}
         sweeps = {n_: sweeps.get(n_, fallback[n_]) for n_ in names}
@@ -393,7 +426,7 @@ def tolerance_command(
 
 def result_map(plan, model):  # type: ignore[no-untyped-def]
     """Trial 0 at the nominal pose, for the maps figure."""
-    from ..polishing.process import realize
+    from ..polishing.realization import realize
 
     return realize(model, plan, 0).simulate(np.zeros(6))
 

@@ -9,9 +9,10 @@ import typer
 from rich.table import Table
 
 from .._io import write_json_atomic
+from .._limits import check_count
 from ..errors import InputError
 from ..geometry import DOF_NAMES, DOF_UNITS, load_workpiece, parse_pose
-from ._common import WORKPIECE_HELP, console, emit_json, to_jsonable
+from ._common import WORKPIECE_HELP, checked, console, emit_json, to_jsonable
 
 
 def _parse_std(text: str | None) -> list[float] | None:
@@ -31,19 +32,30 @@ def _parse_std(text: str | None) -> list[float] | None:
 
 def plan_probe_command(
     workpiece: str = typer.Option(None, "--workpiece", "-w", help=WORKPIECE_HELP),
-    points: int = typer.Option(9, "--points", "-n", help="Number of probe points."),
+    points: int = typer.Option(
+        9, "--points", "-n", help="Number of probe points.", callback=checked(count="probe_points")
+    ),
     layout: str = typer.Option("grid", "--layout", help="ring, grid or optimal (D-optimal)."),
     pose: str = typer.Option(
         "0,0,0,0,0,0", "--pose", help="Nominal pose x,y,z,a,b,c (mm, deg) for machine coordinates."
     ),
     tip_radius: float = typer.Option(
-        None, "--tip-radius", help="Ball radius, mm (default: the workpiece file's, else 0)."
+        None,
+        "--tip-radius",
+        help="Ball radius, mm (default: the workpiece file's, else 0).",
+        callback=checked("tip_radius_mm"),
     ),
     radius_fraction: float = typer.Option(
-        0.9, "--radius-fraction", help="Outermost contact radius / clear radius."
+        0.9,
+        "--radius-fraction",
+        help="Outermost contact radius / clear radius.",
+        callback=checked("fraction"),
     ),
     probe_sigma: float = typer.Option(
-        None, "--probe-sigma", help="σ of a probe point, mm (default Table 5: 0.00245)."
+        None,
+        "--probe-sigma",
+        help="σ of a probe point, mm (default Table 5: 0.00245).",
+        callback=checked("probe_sigma_mm"),
     ),
     vision_std: str = typer.Option(
         None,
@@ -127,15 +139,23 @@ def locate_command(
     probe: Path = typer.Option(None, "--probe", "-p", help="Probe CSV: x,y,z[,i,j,k] (mm)."),
     vision: Path = typer.Option(None, "--vision", help="Vision result JSON (x, y, c, std)."),
     tip_radius: float = typer.Option(
-        None, "--tip-radius", help="Ball radius, mm (default: the workpiece file's, else 0)."
+        None,
+        "--tip-radius",
+        help="Ball radius, mm (default: the probe CSV's sidecar, else the workpiece file's, "
+        "else 0).",
+        callback=checked("tip_radius_mm"),
     ),
     stylus: Path = typer.Option(
         None,
         "--stylus",
-        help="Stylus calibration JSON (mrfpos probe-calibrate fit): its effective ball radius.",
+        help="Stylus calibration JSON (mrfpos probe-calibrate fit): its effective ball radius "
+        "(not needed after probe-read --stylus: the CSV's sidecar holds it).",
     ),
     probe_sigma: float = typer.Option(
-        None, "--probe-sigma", help="σ of a probe point, mm (default Table 5: 0.00245)."
+        None,
+        "--probe-sigma",
+        help="σ of a probe point, mm (default Table 5: 0.00245).",
+        callback=checked("probe_sigma_mm"),
     ),
     method: str = typer.Option("joint", "--method", help="joint (default) or paper."),
     vision_model: str = typer.Option(
@@ -143,22 +163,54 @@ def locate_command(
     ),
     robust: bool = typer.Option(False, "--robust", help="Drop bad triggers as outliers (joint)."),
     initial: str = typer.Option(None, "--initial", help="Starting pose x,y,z,a,b,c (mm, deg)."),
-    max_iter: int = typer.Option(100, "--max-iter", help="Levenberg–Marquardt iteration limit."),
-    seed: int = typer.Option(0, "--seed", help="NSGA-II seed (paper)."),
-    pop_size: int = typer.Option(100, "--pop-size", help="NSGA-II population (paper)."),
-    generations: int = typer.Option(100, "--generations", help="NSGA-II generations (paper)."),
+    max_iter: int = typer.Option(
+        100,
+        "--max-iter",
+        help="Levenberg–Marquardt iteration limit.",
+        callback=checked(count="iterations"),
+    ),
+    seed: int = typer.Option(
+        0, "--seed", help="NSGA-II seed (paper).", callback=checked(count="seed")
+    ),
+    pop_size: int = typer.Option(
+        100, "--pop-size", help="NSGA-II population (paper).", callback=checked(count="population")
+    ),
+    generations: int = typer.Option(
+        100,
+        "--generations",
+        help="NSGA-II generations (paper; population × generations ≤ 10⁵).",
+        callback=checked(count="generations"),
+    ),
     tolerance: str = typer.Option(
         None,
         "--tolerance",
         help="Judge the pose against 'paper' (Table 2's values) or a tolerance JSON's budget "
         "(mrfpos tolerance --json); default the shipped part's own budget, else the paper's.",
     ),
+    nominal_pose: str = typer.Option(
+        None,
+        "--nominal-pose",
+        help="Where the fixture puts the part, x,y,z,a,b,c (mm, deg): the pose must lie "
+        "within the capture range of it (default: the --plan's; without either, not checked).",
+    ),
+    plan: Path = typer.Option(
+        None,
+        "--plan",
+        help="The measuring plan JSON the points were probed with: its nominal pose, part "
+        "and tip are checked against these.",
+    ),
+    capture: str = typer.Option(
+        None,
+        "--capture",
+        help="The fixture's capture range xy_mm,z_mm,ab_deg,c_deg (default: from the "
+        "measurement's reach, see docs/probe.md).",
+    ),
     out: Path = typer.Option(None, "--out", "-o", help="Also write the result JSON here."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
     """6-DOF pose of the part, with covariance and the verdict against the tolerance in use."""
-    from ..probe.io import read_probe_csv, read_vision_json
-    from ..probe.localize import METHODS, PaperSettings, locate
+    from ..probe.localize import METHODS, PaperSettings
+    from ..workflow.steps import locate_part
 
     if workpiece is None:
         raise InputError("--workpiece: required (a TOML file or flat, sphere, asphere-1)")
@@ -168,55 +220,51 @@ def locate_command(
         raise InputError(f"--method: expected joint or paper, got {method!r}")
     if vision_model not in ("outline", "pose"):
         raise InputError(f"--vision-model: expected outline or pose, got {vision_model!r}")
-    if pop_size < 4 or generations < 1:
-        raise InputError("--pop-size must be ≥ 4 and --generations ≥ 1")
+    check_count("evaluations", pop_size * generations, "--pop-size × --generations")
     if max_iter < 1:
         raise InputError(f"--max-iter: must be ≥ 1, got {max_iter}")
     from ..probe.limits import load_tolerance
 
     wp = load_workpiece(workpiece)
     tol = load_tolerance(tolerance, wp.name)  # a bad --tolerance fails before any work
-    pts, approach = read_probe_csv(probe)
-    vis = read_vision_json(vision) if vision is not None else None
-    if stylus is not None and tip_radius is not None:
-        raise InputError("--tip-radius and --stylus: give one of them")
-    if stylus is not None:
-        from ..machine.stylus import read_stylus
+    g_nominal, probe_radius = _nominal(plan, nominal_pose, wp)
+    if plan is not None and tip_radius is not None and abs(tip_radius - probe_radius) > 1e-9:
+        raise InputError(
+            f"--tip-radius: {tip_radius:g} mm, but the plan {plan} probes with a "
+            f"{probe_radius:g} mm ball"
+        )
+    capture_range = None
+    if capture is not None:
+        from ..probe.limits import CaptureRange
 
-        cal = read_stylus(stylus)
-        r = float(cal["effective_radius_mm"])
-        r_source = (
-            f"effective {r:.6f} mm at F{cal['feed_mm_min']:g} from the stylus calibration "
-            f"{stylus} (nominal {cal['nominal_radius_mm']:g} mm)"
-        )
-    else:
-        r = tip_radius if tip_radius is not None else (wp.tip_radius_mm or 0.0)
-        r_source = (
-            f"nominal {r:g} mm (no stylus calibration: the trigger's pre-travel is not compensated)"
-        )
+        capture_range = CaptureRange.parse(capture)
     g0 = parse_pose(initial, what="--initial") if initial is not None else None
-    result = locate(
+    result = locate_part(
         wp,
-        pts,
-        vision=vis,
-        tip_radius=r,
+        probe,
+        vision=vision,
+        tip_radius=tip_radius,
+        stylus=stylus,
         probe_sigma=probe_sigma,
         method=method,
+        tolerance=tol,
         robust=robust,
-        vision_model=vision_model,  # type: ignore[arg-type]
-        approach=approach,
+        vision_model=vision_model,
         initial=g0,
         max_iter=max_iter,
         paper=PaperSettings(pop_size=pop_size, n_gen=generations, seed=seed),
-        tolerance=tol,
+        nominal_radius_mm=probe_radius,
+        nominal_pose=g_nominal,
+        capture=capture_range,
     )
-    data = to_jsonable(result.to_dict() | {"tip_radius_source": r_source})
+    r_source = result.tip_radius_source
+    data = to_jsonable(result.to_dict())
     if out is not None:
         write_json_atomic(out, data)
     if as_json:
         emit_json(data)
     else:
-        console.print(f"{wp}; {pts.shape[0]} probe points; tip radius {r_source}")
+        console.print(f"{wp}; {result.residuals_mm.size} probe points; tip radius {r_source}")
         verdict = result.verdict
         assert verdict is not None
         console.print(("" if verdict.within else "[red]") + verdict.headline())
@@ -247,6 +295,30 @@ def locate_command(
         # (A ClickException reaches mrfpos.cli.main, which turns it into exit status 1.)
         console.print("mrfpos: error: the localization did not converge; pose not reliable")
         raise typer.Exit(1)
+
+
+def _nominal(
+    plan: Path | None, nominal_pose: str | None, wp: object
+) -> tuple[np.ndarray | None, float | None]:
+    """The nominal pose (``--plan``'s or ``--nominal-pose``) and the probe's nominal ball
+    radius (the plan's, else the workpiece file's), a plan of another part refused."""
+    radius = getattr(wp, "tip_radius_mm", None)
+    if plan is not None and nominal_pose is not None:
+        raise InputError("--plan and --nominal-pose: give one of them (the plan carries its pose)")
+    if nominal_pose is not None:
+        return parse_pose(nominal_pose, what="--nominal-pose"), radius
+    if plan is None:
+        return None, radius
+    from ..machine.probe_program import read_plan, workpiece_digest
+
+    p = read_plan(plan)
+    if p.kind != "part" or p.workpiece_digest != workpiece_digest(wp):  # type: ignore[arg-type]
+        raise InputError(
+            f"{plan}: a plan for {p.workpiece or 'a reference sphere'} "
+            f"[{p.workpiece_digest or '-'}], not for {wp.name} "  # type: ignore[attr-defined]
+            f"[{workpiece_digest(wp)}]"  # type: ignore[arg-type]
+        )
+    return np.asarray(p.nominal_pose, dtype=float), p.tip_radius_mm
 
 
 def register(app: typer.Typer) -> None:

@@ -10,7 +10,8 @@ import typer
 
 from ..errors import InputError
 from ..geometry import parse_pose
-from ._common import WORKPIECE_HELP, console, emit_json
+from ..machine.blocks import check_capture_code
+from ._common import WORKPIECE_HELP, checked, checked_text, console, emit_json
 
 CONTROL_HELP = "linuxcnc, fanuc, siemens or heidenhain."
 
@@ -57,15 +58,28 @@ def _print_written(files: dict[str, Path]) -> None:
 
 
 # Shared options (typer reads the defaults' help).
-_FAST = typer.Option(500.0, "--fast-feed", help="First (search) touch, mm/min.")
-_SLOW = typer.Option(25.0, "--slow-feed", help="Second (measured) touch, mm/min.")
-_MOVE = typer.Option(2000.0, "--move-feed", help="Positioning below the clearance plane, mm/min.")
-_CLEAR = typer.Option(2.0, "--clearance", help="Touch start above the planned ball centre, mm.")
-_OVER = typer.Option(1.0, "--overtravel", help="Search past the planned centre, mm.")
-_BACK = typer.Option(0.2, "--backoff", help="Back-off between the touches, mm.")
-_PLANE = typer.Option(5.0, "--plane", help="Clearance plane above the part's top, mm.")
+_FEED = checked("feed_mm_min")
+_MOVE_MM = checked("move_mm")
+_FAST = typer.Option(500.0, "--fast-feed", help="First (search) touch, mm/min.", callback=_FEED)
+_SLOW = typer.Option(25.0, "--slow-feed", help="Second (measured) touch, mm/min.", callback=_FEED)
+_MOVE = typer.Option(
+    2000.0, "--move-feed", help="Positioning below the clearance plane, mm/min.", callback=_FEED
+)
+_CLEAR = typer.Option(
+    2.0, "--clearance", help="Touch start above the planned ball centre, mm.", callback=_MOVE_MM
+)
+_OVER = typer.Option(
+    1.0, "--overtravel", help="Search past the planned centre, mm.", callback=_MOVE_MM
+)
+_BACK = typer.Option(0.2, "--backoff", help="Back-off between the touches, mm.", callback=_MOVE_MM)
+_PLANE = typer.Option(
+    5.0, "--plane", help="Clearance plane above the part's top, mm.", callback=_MOVE_MM
+)
 _DEV = typer.Option(
-    0.1, "--max-deviation", help="Largest distance of a trigger from its planned point, mm."
+    0.1,
+    "--max-deviation",
+    help="Largest distance of a trigger from its planned point, mm.",
+    callback=_MOVE_MM,
 )
 
 
@@ -77,10 +91,15 @@ def probe_program_command(
     vision: Path = typer.Option(
         None, "--vision", help="Vision result JSON: its x, y, c replace the nominal ones."
     ),
-    points: int = typer.Option(9, "--points", "-n", help="Number of probe points."),
+    points: int = typer.Option(
+        9, "--points", "-n", help="Number of probe points.", callback=checked(count="probe_points")
+    ),
     layout: str = typer.Option("grid", "--layout", help="grid, ring or optimal."),
     tip_radius: float = typer.Option(
-        None, "--tip-radius", help="Nominal ball radius, mm (default: the workpiece file's)."
+        None,
+        "--tip-radius",
+        help="Nominal ball radius, mm (default: the workpiece file's).",
+        callback=checked("tip_radius_mm"),
     ),
     control: str = typer.Option("linuxcnc", "--control", help=CONTROL_HELP),
     log: str = typer.Option(None, "--log", help="Log path on the controller."),
@@ -100,17 +119,25 @@ def probe_program_command(
         "auto", "--shot-layout", help="auto, edges or outline (with --calibration)."
     ),
     extra_edges: int = typer.Option(
-        0, "--extra-edges", help="Edge shots besides the four sides (with --calibration)."
+        0,
+        "--extra-edges",
+        help="Edge shots besides the four sides (with --calibration).",
+        callback=checked(count="extra_edges"),
     ),
     only: str = typer.Option(None, "--only", help="camera or probe: one part of the program."),
     capture_code: str = typer.Option(
         None,
         "--capture-code",
         help="Block(s) that take an image, ';'-separated (default: LinuxCNC "
-        "'M64 P0;G4 P0.05;M65 P0', others 'M100').",
+        "'M64 P0;G4 P0.05;M65 P0', others 'M100'); only G4 dwells and I/O or M100+ words.",
+        callback=checked_text(check_capture_code),
     ),
-    settle: float = typer.Option(0.5, "--settle", help="Dwell before a capture, s."),
-    exposure: float = typer.Option(0.2, "--exposure", help="Dwell after the capture code, s."),
+    settle: float = typer.Option(
+        0.5, "--settle", help="Dwell before a capture, s.", callback=checked("time_s")
+    ),
+    exposure: float = typer.Option(
+        0.2, "--exposure", help="Dwell after the capture code, s.", callback=checked("time_s")
+    ),
     fast_feed: float = _FAST,
     slow_feed: float = _SLOW,
     move_feed: float = _MOVE,
@@ -124,7 +151,7 @@ def probe_program_command(
 ) -> None:
     """The measuring program (camera shots and probe touches) and its plan JSON."""
     from ..machine.probe_program import plan_measurement, write_measuring_program
-    from ..probe.io import read_vision_json
+    from ..probe.records import read_vision
 
     if workpiece is None:
         raise InputError("--workpiece: required (a TOML file or flat, sphere, asphere-1)")
@@ -132,7 +159,7 @@ def probe_program_command(
         raise InputError("--nominal-pose: required (x,y,z,a,b,c in mm and deg)")
     out = _out_checked(out)
     g = parse_pose(nominal_pose, what="--nominal-pose")
-    vis = read_vision_json(vision) if vision is not None else None
+    vis = read_vision(vision) if vision is not None else None
     feeds, moves = _feeds_moves(
         fast_feed, slow_feed, move_feed, clearance, overtravel, backoff, plane, max_deviation
     )
@@ -180,28 +207,32 @@ def probe_program_command(
 def probe_read_command(
     log: Path = typer.Argument(..., metavar="LOG", help="The log the measuring program wrote."),
     plan: Path = typer.Option(None, "--plan", help="The plan JSON (<PROG>.plan.json)."),
-    out: Path = typer.Option(None, "--out", "-o", help="Probe CSV to write (x,y,z,i,j,k)."),
+    out: Path = typer.Option(
+        None, "--out", "-o", help="Probe CSV to write (x,y,z,i,j,k), and its sidecar <CSV>.json."
+    ),
     stylus: Path = typer.Option(
-        None, "--stylus", help="Stylus calibration JSON (mrfpos probe-calibrate fit)."
+        None,
+        "--stylus",
+        help="Stylus calibration JSON (mrfpos probe-calibrate fit): its effective radius goes "
+        "into the sidecar, for locate.",
     ),
     workpiece: str = typer.Option(
         None, "--workpiece", "-w", help="Check that the plan is for this part. " + WORKPIECE_HELP
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the reading as JSON on stdout."),
 ) -> None:
-    """The controller's log to the probe CSV (ball centres, approach, machine frame)."""
-    from ..machine.probe_log import read_probe_log
+    """The controller's log to the probe CSV (ball centres, approach, machine frame) and its
+    sidecar <CSV>.json (the tip radius to use, the plan and the part)."""
     from ..machine.probe_program import read_plan
-    from ..machine.stylus import read_stylus
+    from ..workflow.steps import read_probe
 
     if plan is None:
         raise InputError("--plan: required (the <PROG>.plan.json of the measuring program)")
     out = _out_checked(out)
     p = read_plan(plan)
-    cal = read_stylus(stylus) if stylus is not None else None
-    reading = read_probe_log(log, p, stylus=cal, workpiece=workpiece)
-    reading.write_csv(out)
-    summary = reading.to_dict() | {"out": str(out), "workpiece": p.workpiece}
+    reading = read_probe(log=log, plan=p, stylus=stylus, workpiece=workpiece)
+    files = reading.write(out)
+    summary = reading.to_dict() | {"out": str(out), "sidecar": str(files["sidecar"])}
     if as_json:
         emit_json(summary)
         return
@@ -210,7 +241,7 @@ def probe_read_command(
         f"{p.control}); largest trigger offset from plan {summary['max_abs_along_um']:.2f} µm"
     )
     console.print(f"tip radius to use: {reading.tip_radius_source}")
-    console.print(f"wrote {out}")
+    _print_written(files)
 
 
 calibrate_app = typer.Typer(
@@ -226,10 +257,17 @@ def calibrate_program_command(
         None, "--sphere-centre", help="Nominal centre of the reference sphere x,y,z (mm)."
     ),
     sphere_diameter: float = typer.Option(
-        None, "--sphere-diameter", help="Calibrated diameter of the reference sphere, mm."
+        None,
+        "--sphere-diameter",
+        help="Calibrated diameter of the reference sphere, mm.",
+        callback=checked("diameter_mm"),
     ),
-    tip_radius: float = typer.Option(None, "--tip-radius", help="Nominal ball radius, mm."),
-    points: int = typer.Option(13, "--points", "-n", help="Touches (≥ 5)."),
+    tip_radius: float = typer.Option(
+        None, "--tip-radius", help="Nominal ball radius, mm.", callback=checked("tip_radius_mm")
+    ),
+    points: int = typer.Option(
+        13, "--points", "-n", help="Touches (≥ 5).", callback=checked(count="touches")
+    ),
     control: str = typer.Option("linuxcnc", "--control", help="linuxcnc, fanuc or siemens."),
     log: str = typer.Option(None, "--log", help="Log path on the controller."),
     fast_feed: float = _FAST,

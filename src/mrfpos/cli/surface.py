@@ -8,7 +8,7 @@ from typing import Any
 import typer
 
 from ..errors import InputError
-from ._common import console, emit_json
+from ._common import checked, console, emit_json
 
 surface_app = typer.Typer(
     name="surface",
@@ -48,7 +48,9 @@ def info_command(
     file: Path = typer.Argument(..., help="Surface map file."),
     aperture: str = typer.Option(None, "--aperture", "-a", help=APERTURE_HELP),
     remove: str = typer.Option(None, "--remove", "-r", help=REMOVE_HELP),
-    pixel_mm: float = typer.Option(None, "--pixel-mm", help=PIXEL_HELP),
+    pixel_mm: float = typer.Option(
+        None, "--pixel-mm", help=PIXEL_HELP, callback=checked("pixel_mm")
+    ),
     fmt: str = typer.Option(None, "--format", help=FORMAT_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
@@ -95,7 +97,9 @@ def plot_command(
     aperture: str = typer.Option(None, "--aperture", "-a", help=APERTURE_HELP),
     remove: str = typer.Option(None, "--remove", "-r", help=REMOVE_HELP),
     title: str = typer.Option(None, "--title", help="Figure title (default: the file name)."),
-    pixel_mm: float = typer.Option(None, "--pixel-mm", help=PIXEL_HELP),
+    pixel_mm: float = typer.Option(
+        None, "--pixel-mm", help=PIXEL_HELP, callback=checked("pixel_mm")
+    ),
     fmt: str = typer.Option(None, "--format", help=FORMAT_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:
@@ -122,7 +126,9 @@ def convert_command(
     out: Path = typer.Option(
         ..., "--out", "-o", help="Output file: .npz (lossless), .datx, .csv, .xyz or .txt."
     ),
-    pixel_mm: float = typer.Option(None, "--pixel-mm", help=PIXEL_HELP),
+    pixel_mm: float = typer.Option(
+        None, "--pixel-mm", help=PIXEL_HELP, callback=checked("pixel_mm")
+    ),
     fmt: str = typer.Option(None, "--format", help=FORMAT_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
 ) -> None:

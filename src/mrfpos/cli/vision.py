@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from ..errors import InputError
-from ._common import WORKPIECE_HELP, console, emit_json
+from ._common import WORKPIECE_HELP, checked, console, emit_json
 
 
 def calibrate_command(
@@ -24,13 +24,29 @@ def calibrate_command(
         "--target",
         help="Dot-grid target image(s) for the lens distortion (repeat for more images).",
     ),
-    pitch: float = typer.Option(1.0, "--pitch", help="Dot spacing of the target, mm."),
+    pitch: float = typer.Option(
+        1.0, "--pitch", help="Dot spacing of the target, mm.", callback=checked("length_mm")
+    ),
     stage_sigma: float = typer.Option(
-        0.0, "--stage-sigma", help="Repeatability of a stage position, mm (expected residual)."
+        0.0,
+        "--stage-sigma",
+        help="Repeatability of a stage position, mm (expected residual).",
+        callback=checked("sigma_mm"),
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
+    machine: Path = typer.Option(
+        None,
+        "--machine",
+        help="Calibrate on the machine of this machine file: the camera over its "
+        "[calibration_target] at nine stage positions (instead of --points).",
+    ),
 ) -> None:
     """Nine-point calibration (eq. 17), optionally with lens distortion from target images."""
+    if machine is not None:
+        from .setup import calibrate_on_machine
+
+        calibrate_on_machine(machine, out, stage_sigma, as_json, bool(points or target))
+        return
     from ..vision.calibration import (
         fit_calibration,
         parse_image_size,
@@ -111,7 +127,10 @@ def vision_command(
         "fit", "--centre", help="fit (circle fit over all edge points) or paper (eqs. 18-19)."
     ),
     stage_sigma: float = typer.Option(
-        0.0, "--stage-sigma", help="Standard deviation of a recorded stage position, mm."
+        0.0,
+        "--stage-sigma",
+        help="Standard deviation of a recorded stage position, mm.",
+        callback=checked("sigma_mm"),
     ),
     out: Path = typer.Option(None, "--out", help="Also write the result JSON to this file."),
     plot: Path = typer.Option(
@@ -120,7 +139,8 @@ def vision_command(
     allow_warnings: bool = typer.Option(
         False,
         "--allow-warnings",
-        help="Give a result whose self-checks failed, with them in its 'warnings' list.",
+        help="Give a result whose self-checks failed, with them in its 'warnings' list (a failure "
+        "the widened σ covers never refuses: it is in 'covered').",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON on stdout."),
     allow_outside: bool = typer.Option(
@@ -162,6 +182,8 @@ def vision_command(
         return
     for w in result.warnings:
         console.print(f"[red]check failed: {w}")
+    for w in result.covered:
+        console.print(f"[yellow]check failed, covered by the widened σ: {w}")
     for note in result.notes:
         console.print(f"note: {note}")
     console.print(str(result))

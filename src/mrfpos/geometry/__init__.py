@@ -1,7 +1,7 @@
 """Geometry: poses (paper eqs. 2, 28), surfaces, workpieces and the normal contour
 error model (§2.3, eqs. 8–16). Imports nothing else of mrfpos but :mod:`mrfpos.errors`."""
 
-from .normal_error import (
+from .contour import (
     TABLE2_COMBINED,
     TABLE2_MAGNITUDES,
     NormalErrorResult,

@@ -23,6 +23,8 @@ Any other key is an error that names it.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 from dataclasses import dataclass
@@ -45,6 +47,7 @@ __all__ = [
     "c_angle_deg",
     "load_workpiece",
     "parse_workpiece",
+    "workpiece_digest",
 ]
 
 #: Names of the workpieces shipped with the package (paper §2.3, Tables 4 and 7).
@@ -370,3 +373,20 @@ def c_angle_deg(
     p = np.asarray(p2_mm, float) - np.asarray(p1_mm, float)
     ang = math.degrees(math.atan2(p[0] * m[1] - p[1] * m[0], p[0] * m[0] + p[1] * m[1]))
     return 180.0 if ang == -180.0 else ang
+
+
+def workpiece_digest(workpiece: Workpiece) -> str:
+    """SHA-256 (hex, 16 digits) of what makes a part: surface, aperture, outline, markers."""
+    s = workpiece.surface
+    data = {
+        "kind": s.kind,
+        "radius": None if not math.isfinite(s.radius) else s.radius,
+        "conic": s.conic,
+        "coefficients": list(s.coefficients),
+        "aperture": workpiece.aperture_mm,
+        "outline": workpiece.outline_diameter_mm,
+        "markers": None
+        if workpiece.marker_positions_mm is None
+        else np.asarray(workpiece.marker_positions_mm).tolist(),
+    }
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]

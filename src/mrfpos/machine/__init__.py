@@ -1,5 +1,8 @@
 """machine: what a real machine gets — the corrected NC program, work offsets for machine
-controls, job files, the real-machine job and the set-up time model (paper §4).
+controls, measuring programs and their logs, the stylus and the set-up time model (paper §4).
+
+The application that assembles these with vision, probe and polishing (job files, the
+real-machine job, the set-up on a live controller) is :mod:`mrfpos.workflow`.
 
 The simulator (virtual camera, probe, machine, demo, manual-alignment model) is
 :mod:`mrfpos.sim`; nothing here imports it.
@@ -17,9 +20,6 @@ The simulator (virtual camera, probe, machine, demo, manual-alignment model) is
 - :mod:`.stylus`: stylus qualification on a reference sphere, the effective ball radius
   (:func:`plan_qualification`, :func:`qualify`);
 - :mod:`.timing`: set-up times of manual alignment and self-positioning;
-- :mod:`.job`: job files of ``mrfpos run`` (:func:`load_job`);
-- :mod:`.run`: the real-machine job itself (:func:`run_job`: every file checked first,
-  then vision, localization, dwell plan, prediction, program and offsets);
 """
 
 import importlib
@@ -31,8 +31,6 @@ _LAZY = {
     "ParsedProgram": "gcode",
     "parse_gcode": "gcode",
     "read_gcode": "gcode",
-    "Job": "job",
-    "load_job": "job",
     "CONTROLS": "offsets",
     "ROTATION_ORDER": "offsets",
     "euler_zxz": "offsets",
@@ -74,7 +72,6 @@ __all__ = [
     "PAPER_SETUP_MIN",
     "ROTATION_ORDER",
     "TOOL_AXIS_CONVENTION",
-    "Job",
     "MachineLimits",
     "MeasuringPlan",
     "ParsedProgram",
@@ -85,7 +82,6 @@ __all__ = [
     "euler_zxz",
     "format_gcode",
     "format_offset",
-    "load_job",
     "manual_setup_time",
     "parse_gcode",
     "plan_measurement",

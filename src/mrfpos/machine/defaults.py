@@ -6,8 +6,13 @@ option, job-file key) takes its default and its allowed range from here.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
 
+import numpy as np
+
+from .._limits import COUNTS, check_count
 from ..errors import InputError
 
 __all__ = [
@@ -16,9 +21,14 @@ __all__ = [
     "DECIMALS_RANGE",
     "FEED_DECIMALS",
     "MAX_FEED_MM_MIN",
+    "MAX_PROGRAM_NUMBER",
+    "MIN_DECIMALS",
     "OFFSET_INDEX_RANGE",
     "check_decimals",
     "check_offset_index",
+    "check_program_size",
+    "check_resolution",
+    "required_decimals",
 ]
 
 #: Largest programmable path feed, mm/min: a typical figure for MRF machines' linear
@@ -29,8 +39,15 @@ MAX_FEED_MM_MIN = 5000.0
 DECIMALS = 10
 #: Decimals of F words.
 FEED_DECIMALS = 6
-#: The decimals a program or offset may be written with (inclusive).
-DECIMALS_RANGE = (0, 15)
+#: Fewest decimals of coordinates and angles: 1 µm and 0.001°, the resolution of an
+#: IS-B control and below every positioning tolerance of the project.
+MIN_DECIMALS = 3
+#: The decimals a program or offset may be written with (inclusive): from
+#: :data:`MIN_DECIMALS` (1 µm, 0.001°) to a float64's digits.
+DECIMALS_RANGE = (3, 15)
+#: Largest magnitude of any number written into a program (mm, deg, mm/min, s): beyond
+#: every machine's travel and feed; a larger (or non-finite) one is refused.
+MAX_PROGRAM_NUMBER = 1e6
 #: Approach and retract distance along the tool axis at a path's ends, mm.
 CLEARANCE_MM = 10.0
 #: Work-offset numbers each control accepts (inclusive): Fanuc G10 L2 P1…P6 (G54…G59),
@@ -63,3 +80,48 @@ def check_offset_index(index: object, controls: Iterable[str], name: str = "inde
             label = {"json": "JSON", "linuxcnc": "LinuxCNC"}.get(c, c.capitalize())
             raise InputError(f"{name}: {label} accepts work offsets {lo} … {hi}, got {index}")
     return index
+
+
+def required_decimals(step_mm: float) -> int:
+    """The fewest decimals a program of a dwell grid with step ``step_mm`` needs: at
+    least :data:`MIN_DECIMALS`, and enough that rounding moves a point by at most 1 % of
+    a cell (``10**-d <= step / 100``)."""
+    if not (math.isfinite(step_mm) and step_mm > 0):
+        return MIN_DECIMALS
+    return max(MIN_DECIMALS, math.ceil(-math.log10(step_mm / 100.0) - 1e-9))
+
+
+def check_resolution(decimals: int, dwell: Any, where: str = "decimals") -> None:
+    """Refuse ``decimals`` coarser than the dwell grid's step needs (:func:`required_decimals`):
+    a coarser program collapses neighbouring cells and loses their dwell."""
+    steps = [
+        float(np.min(np.diff(np.asarray(a, dtype=float))))
+        for a in (dwell.x_mm, dwell.y_mm)
+        if np.asarray(a).size > 1
+    ]
+    need = required_decimals(min(steps) if steps else math.inf)
+    if decimals < need:
+        step = f"the dwell grid's step {min(steps):g} mm" if steps else "a program"
+        raise InputError(
+            f"{where}: {decimals} decimals round a point by up to {0.5 * 10.0**-decimals:g} "
+            f"mm; {step} needs at least {need}"
+        )
+
+
+def check_program_size(shape: Sequence[int], subdivide: object, where: str = "subdivide") -> int:
+    """Refuse a dwell map or a subdivision whose program would exceed the bounds of
+    :data:`mrfpos._limits.COUNTS` (dwell points, moves) before anything is planned."""
+    k = check_count("subdivide", subdivide, where)
+    n = 1
+    for d in shape:
+        n *= int(d)
+    check_count("dwell_points", n, "dwell map")
+    ny, nx = (int(shape[0]), int(shape[1])) if len(shape) == 2 else (1, n)
+    moves = (n + ny + nx) * k
+    top = COUNTS["program_moves"].high
+    if moves > top:
+        raise InputError(
+            f"{where}: {k} moves per cell of {n} dwell points make {moves} moves, more than "
+            f"the {top} a program may hold"
+        )
+    return k

@@ -57,7 +57,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,8 +66,11 @@ from .._io import read_text_input
 from ..errors import InputError
 from ..geometry.pose import rotation_matrix
 from ..geometry.workpiece import Workpiece, load_workpiece
-from ..probe.io import write_probe_csv
+from ..probe.records import ProbeReading as PointsReading
 from .probe_program import MeasuringPlan, workpiece_digest
+
+if TYPE_CHECKING:
+    from .stylus import StylusCalibration
 
 __all__ = [
     "LATERAL_TOLERANCE_MM",
@@ -199,8 +202,10 @@ def frame_to_machine(control: str, frame_values: Array, raw: Array, tip_radius_m
 
 
 @dataclass(frozen=True)
-class ProbeReading:
-    """What the controller measured, checked against the plan.
+class ProbeReading(PointsReading):
+    """What the controller measured, checked against the plan: the record
+    :class:`mrfpos.probe.records.ProbeReading` (points, approach, the tip radius, plan and
+    part, written as the probe CSV and its sidecar by :meth:`write`) with the check.
 
     Attributes
     ----------
@@ -208,71 +213,59 @@ class ProbeReading:
         Ball centres at trigger, machine frame, mm.
     approach : (n, 3) ndarray
         Unit approach directions.
+    tip_radius_mm : float
+        The radius to use with these points: the effective radius of the stylus
+        qualification, else the nominal one.
+    tip_radius_source : str
+        Where it came from (the report says so).
+    plan_id, control, workpiece, workpiece_digest : str
+        The plan's.
     planned : (n, 3) ndarray
         Planned ball centres.
     along_mm : (n,) ndarray
         (point − planned)·approach: positive where the surface lay further than planned.
     lateral_mm : (n,) ndarray
         Distance of each point from its planned touch line.
-    tip_radius_mm : float
-        The radius to use with these points: the effective radius of the stylus
-        qualification, else the nominal one.
-    tip_radius_source : str
-        Where it came from (the report says so).
-    plan_id : str
-    control : str
     """
 
-    points: Array
-    approach: Array = field(repr=False)
-    planned: Array = field(repr=False)
-    along_mm: Array = field(repr=False)
-    lateral_mm: Array = field(repr=False)
-    tip_radius_mm: float = 0.0
-    tip_radius_source: str = ""
-    plan_id: str = ""
-    control: str = ""
-
-    @property
-    def n_points(self) -> int:
-        return int(self.points.shape[0])
-
-    def write_csv(self, path: str | Path) -> Path:
-        """The contract's probe CSV ``x,y,z,i,j,k`` (atomic)."""
-        return write_probe_csv(path, self.points, self.approach)
+    planned: Array = field(default_factory=lambda: np.empty((0, 3)), repr=False)
+    along_mm: Array = field(default_factory=lambda: np.empty(0), repr=False)
+    lateral_mm: Array = field(default_factory=lambda: np.empty(0), repr=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "plan_id": self.plan_id,
-            "control": self.control,
-            "n_points": self.n_points,
-            "tip_radius_mm": self.tip_radius_mm,
-            "tip_radius_source": self.tip_radius_source,
+        """The reading (:meth:`mrfpos.probe.records.ProbeReading.to_dict`) and its check."""
+        return super().to_dict() | {
             "along_um": (1e3 * self.along_mm).tolist(),
             "lateral_um": (1e3 * self.lateral_mm).tolist(),
             "max_abs_along_um": float(1e3 * np.max(np.abs(self.along_mm))),
         }
 
 
-def _stylus_radius(plan: MeasuringPlan, stylus: Mapping[str, Any] | None) -> tuple[float, str]:
+def _stylus_radius(
+    plan: MeasuringPlan, stylus: StylusCalibration | Mapping[str, Any] | None
+) -> tuple[float, str]:
     if stylus is None:
         return plan.tip_radius_mm, (
             f"nominal {plan.tip_radius_mm:g} mm (no stylus calibration: the pre-travel of the "
             "trigger is not compensated)"
         )
-    nominal = float(stylus["nominal_radius_mm"])
+    from .stylus import StylusCalibration
+
+    if not isinstance(stylus, StylusCalibration):
+        stylus = StylusCalibration.from_dict(stylus)
+    nominal = stylus.nominal_radius_mm
     if abs(nominal - plan.tip_radius_mm) > 1e-9:
         raise InputError(
             f"stylus calibration: nominal radius {nominal:g} mm, the plan's tip is "
             f"{plan.tip_radius_mm:g} mm: another stylus"
         )
-    feed = float(stylus["feed_mm_min"])
+    feed = stylus.feed_mm_min
     if abs(feed - plan.feeds.slow_mm_min) > 1e-9:
         raise InputError(
             f"stylus calibration: qualified at F{feed:g}, the plan measures at "
             f"F{plan.feeds.slow_mm_min:g} mm/min: the pre-travel differs, qualify at that feed"
         )
-    r = float(stylus["effective_radius_mm"])
+    r = stylus.effective_radius_mm
     return r, f"effective {r:.6f} mm from the stylus qualification (nominal {nominal:g} mm)"
 
 
@@ -280,7 +273,7 @@ def read_probe_log(
     path: str | Path,
     plan: MeasuringPlan,
     *,
-    stylus: Mapping[str, Any] | None = None,
+    stylus: StylusCalibration | Mapping[str, Any] | None = None,
     workpiece: Workpiece | str | None = None,
 ) -> ProbeReading:
     """Read a controller log against its plan (module notes).
@@ -291,9 +284,10 @@ def read_probe_log(
         The log the measuring program wrote.
     plan : MeasuringPlan
         The plan the program was written from.
-    stylus : mapping, optional
+    stylus : StylusCalibration, optional
         A stylus calibration (:func:`mrfpos.machine.stylus.read_stylus`): its effective
-        radius replaces the nominal one.
+        radius replaces the nominal one (a mapping is checked by
+        :meth:`~mrfpos.machine.stylus.StylusCalibration.from_dict`).
     workpiece : Workpiece or str, optional
         Check that the plan is for this part.
 
@@ -379,4 +373,6 @@ def read_probe_log(
         tip_radius_source=source,
         plan_id=plan.plan_id,
         control=plan.control,
+        workpiece=plan.workpiece or "",
+        workpiece_digest=plan.workpiece_digest or "",
     )

@@ -64,7 +64,7 @@ import hashlib
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -72,12 +72,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._io import read_json_input, write_text_atomic
+from .._limits import check_option
 from .._version import __version__
 from ..errors import InputError
 from ..geometry.pose import apply_pose, pose_matrix
-from ..geometry.workpiece import Workpiece, load_workpiece
-from ..probe.io import parse_vision
+from ..geometry.workpiece import Workpiece, load_workpiece, workpiece_digest
 from ..probe.plan import LAYOUTS, plan_probe
+from ..probe.records import VisionPrior
+from .blocks import MAX_BLOCK_CHARS, check_capture_code
 from .program import _comment, format_number
 
 __all__ = [
@@ -87,6 +89,7 @@ __all__ = [
     "MeasuringPlan",
     "ProbeFeeds",
     "ProbeMoves",
+    "ProbeSettings",
     "Shot",
     "Touch",
     "format_measuring_program",
@@ -161,7 +164,7 @@ class ProbeFeeds:
 
     def __post_init__(self) -> None:
         for f in ("fast_mm_min", "slow_mm_min", "move_mm_min"):
-            object.__setattr__(self, f, _positive(getattr(self, f), f"feed {f}"))
+            object.__setattr__(self, f, check_option("feed_mm_min", getattr(self, f), f))
 
 
 @dataclass(frozen=True)
@@ -192,7 +195,7 @@ class ProbeMoves:
 
     def __post_init__(self) -> None:
         for f in ("clearance_mm", "overtravel_mm", "backoff_mm", "plane_mm", "max_deviation_mm"):
-            object.__setattr__(self, f, _positive(getattr(self, f), f))
+            object.__setattr__(self, f, check_option("move_mm", getattr(self, f), f))
         if self.backoff_mm >= self.clearance_mm + self.overtravel_mm:
             raise InputError("backoff: must be shorter than the touch's travel")
         if self.max_deviation_mm >= min(self.clearance_mm, self.overtravel_mm):
@@ -200,6 +203,35 @@ class ProbeMoves:
                 "max deviation: must be below the clearance and the overtravel (a point "
                 "allowed that far off would be outside the touch's travel)"
             )
+
+
+@dataclass(frozen=True)
+class ProbeSettings:
+    """A machine's probe settings table (the machine file's ``[probe]``): feeds (mm/min),
+    distances (mm), settle time (s), the nominal ball radius (mm; None: the part's)."""
+
+    fast_mm_min: float = 500.0
+    slow_mm_min: float = 25.0
+    positioning_mm_min: float = 2000.0
+    backoff_mm: float = 0.2
+    search_mm: float = 1.0
+    clearance_mm: float = 2.0
+    settle_s: float = 0.1
+    plane_mm: float = 5.0
+    tip_radius_mm: float | None = None
+
+    def feeds(self) -> ProbeFeeds:
+        """The measuring program's :class:`ProbeFeeds`."""
+        return ProbeFeeds(self.fast_mm_min, self.slow_mm_min, self.positioning_mm_min)
+
+    def moves(self) -> ProbeMoves:
+        """The measuring program's :class:`ProbeMoves`."""
+        return ProbeMoves(
+            clearance_mm=self.clearance_mm,
+            overtravel_mm=self.search_mm,
+            backoff_mm=self.backoff_mm,
+            plane_mm=self.plane_mm,
+        )
 
 
 @dataclass(frozen=True)
@@ -289,38 +321,22 @@ class Shot:
         }
 
 
-def workpiece_digest(workpiece: Workpiece) -> str:
-    """SHA-256 (hex, 16 digits) of what makes a part: surface, aperture, outline, markers."""
-    s = workpiece.surface
-    data = {
-        "kind": s.kind,
-        "radius": None if not math.isfinite(s.radius) else s.radius,
-        "conic": s.conic,
-        "coefficients": list(s.coefficients),
-        "aperture": workpiece.aperture_mm,
-        "outline": workpiece.outline_diameter_mm,
-        "markers": None
-        if workpiece.marker_positions_mm is None
-        else np.asarray(workpiece.marker_positions_mm).tolist(),
-    }
-    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def prior_pose(nominal_pose: ArrayLike, vision: Mapping[str, Any] | None = None) -> Array:
+def prior_pose(
+    nominal_pose: ArrayLike, vision: VisionPrior | Mapping[str, Any] | None = None
+) -> Array:
     """The best pose before probing: the nominal one, x, y and c from the camera if given.
 
     Parameters
     ----------
     nominal_pose : (6,) array_like
         Fixture pose (mm, deg).
-    vision : mapping, optional
+    vision : VisionPrior or mapping, optional
         The vision result (``x``, ``y``, ``c``, ``std``).
     """
     g = np.array(nominal_pose, dtype=float)
     pose_matrix(g)  # validates
     if vision is not None:
-        value, _ = parse_vision(vision, "--vision")
-        g[[0, 1, 5]] = value
+        g[[0, 1, 5]] = VisionPrior.from_dict(vision, "--vision").value
     return g
 
 
@@ -362,6 +378,9 @@ class MeasuringPlan:
     layout : str
     predicted_std : (6,) ndarray or None
         The probe plan's Cramér–Rao prediction (mm, deg).
+    coordinate_system : int
+        LinuxCNC: the coordinate system the program runs in, which must be all zero
+        (1 = G54 … 9 = G59.3; ``mrfpos setup`` uses the machine file's ``measure`` one).
     """
 
     kind: str
@@ -386,6 +405,7 @@ class MeasuringPlan:
     exposure_s: float = 0.2
     layout: str = ""
     predicted_std: Array | None = field(default=None, repr=False)
+    coordinate_system: int = 1
 
     @property
     def n_points(self) -> int:
@@ -436,7 +456,7 @@ class MeasuringPlan:
             "exposure_s": self.exposure_s,
             "layout": self.layout,
             "predicted_std": None if self.predicted_std is None else self.predicted_std.tolist(),
-        }
+        } | ({"coordinate_system": self.coordinate_system} if self.coordinate_system != 1 else {})
 
     @property
     def plan_id(self) -> str:
@@ -493,7 +513,10 @@ def _check_log(log: str, control: str) -> str:
     text = str(log)
     if not text.strip():
         raise InputError("--log: empty path")
+    if len(text) > MAX_BLOCK_CHARS // 2:
+        raise InputError(f"--log: at most {MAX_BLOCK_CHARS // 2} characters, got {len(text)}")
     bad = {"linuxcnc": "(),", "fanuc": "()[]", "siemens": '"', "heidenhain": "/;"}[control]
+    bad += "%;#"
     if any(ch in text for ch in bad) or any(ord(ch) < 32 or ord(ch) > 126 for ch in text):
         raise InputError(f"--log: {text!r} cannot be written in a {control} program (no {bad!r})")
     return text
@@ -609,7 +632,7 @@ def plan_measurement(
     workpiece: Workpiece | str,
     nominal_pose: ArrayLike,
     *,
-    vision: Mapping[str, Any] | None = None,
+    vision: VisionPrior | Mapping[str, Any] | None = None,
     n_points: int = 9,
     layout: str = "grid",
     tip_radius_mm: float | None = None,
@@ -634,7 +657,7 @@ def plan_measurement(
     workpiece : Workpiece or str
     nominal_pose : (6,) array_like
         Fixture pose g (mm, deg).
-    vision : mapping, optional
+    vision : VisionPrior or mapping, optional
         The camera's result: x, y, c replace the nominal ones (:func:`prior_pose`) and its
         std is the prior of a D-optimal layout.
     n_points, layout, radius_fraction
@@ -670,6 +693,7 @@ def plan_measurement(
     """
     wp = load_workpiece(workpiece)
     ctl = _control(control)
+    vision = None if vision is None else VisionPrior.from_dict(vision, "--vision")
     g0 = np.asarray(nominal_pose, dtype=float)
     g = prior_pose(g0, vision)
     if only not in (None, "camera", "probe"):
@@ -688,8 +712,7 @@ def plan_measurement(
     moves = moves or ProbeMoves()
     vstd = None
     if vision is not None:
-        _, s = parse_vision(vision, "--vision")
-        vstd = s.tolist()
+        vstd = list(vision.std)
     touches: tuple[Touch, ...] = ()
     predicted = None
     if only != "camera":
@@ -718,14 +741,16 @@ def plan_measurement(
         offset = np.asarray(camera_offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise InputError(f"--camera-offset: expected dx,dy,dz in mm, got {camera_offset!r}")
+        for v in offset:
+            check_option("offset_mm", v, "--camera-offset")
         shots, _ = _shots(
             wp, g, offset, calibration, shot_layout=shot_layout, extra_edges=extra_edges
         )
     plane = _plane_z(_part_top(wp, g), touches, moves, r)
     plane = max([plane, *(s.position[2] for s in shots)])
     code = str(DEFAULT_CAPTURE[ctl] if capture_code is None else capture_code).strip()
-    if shots and not code:
-        raise InputError("--capture-code: empty")
+    if shots or code:
+        code = check_capture_code(code, "--capture-code")
     return MeasuringPlan(
         kind="part",
         control=ctl,
@@ -735,7 +760,7 @@ def plan_measurement(
         sphere=None,
         nominal_pose=g0,
         prior_pose=g,
-        vision=None if vision is None else dict(vision),
+        vision=None if vision is None else vision.to_dict(),
         tip_radius_mm=r,
         feeds=feeds,
         moves=moves,
@@ -745,8 +770,8 @@ def plan_measurement(
         shots=shots,
         camera_offset=offset,
         capture_code=code,
-        settle_s=_positive(settle_s, "settle time", zero=True),
-        exposure_s=_positive(exposure_s, "exposure time", zero=True),
+        settle_s=check_option("time_s", settle_s, "settle time"),
+        exposure_s=check_option("time_s", exposure_s, "exposure time"),
         layout=layout if touches else "",
         predicted_std=predicted,
     )
@@ -822,6 +847,7 @@ def _plan_from_dict(data: Mapping[str, Any], where: str) -> MeasuringPlan:
             exposure_s=float(data.get("exposure_s", 0.2)),
             layout=str(data.get("layout", "")),
             predicted_std=None if predicted is None else _vec(data, "predicted_std", 6, where),
+            coordinate_system=int(data.get("coordinate_system", 1)),
         )
     except KeyError as exc:
         raise InputError(f"{where}: missing key {exc.args[0]!r}") from None
@@ -829,6 +855,8 @@ def _plan_from_dict(data: Mapping[str, Any], where: str) -> MeasuringPlan:
         raise InputError(f"{where}: bad value: {exc}") from None
     if plan.kind not in ("part", "stylus"):
         raise InputError(f"{where}: kind: expected part or stylus, got {plan.kind!r}")
+    if not 1 <= plan.coordinate_system <= 9:
+        raise InputError(f"{where}: coordinate_system: 1 … 9, got {plan.coordinate_system}")
     stored = data.get("plan_id")
     if stored is not None and str(stored) != plan.plan_id:
         raise InputError(
@@ -917,13 +945,20 @@ _LCNC_CONFIRM = (
 )
 
 
+#: LinuxCNC's coordinate systems 1 … 9.
+_LCNC_SYSTEMS = ("G54", "G55", "G56", "G57", "G58", "G59", "G59.1", "G59.2", "G59.3")
+
+
 def _lcnc(plan: MeasuringPlan, d: int = 6) -> list[str]:
     P = lambda v: _n(v, d)  # noqa: E731
-    out = [_comment(h) for h in _header_lines(plan, _LCNC_CONFIRM)]
+    cs = _LCNC_SYSTEMS[plan.coordinate_system - 1]
+    b = 5201 + 20 * plan.coordinate_system  # the system's first parameter (#5221 for G54)
+    confirm = tuple(c.replace("G54", cs) for c in _LCNC_CONFIRM)
+    out = [_comment(h) for h in _header_lines(plan, confirm)]
     out += [
-        "G21 G90 G94 G17 G40 G80 G54",
-        "o100 if [[ABS[#5221] + ABS[#5222] + ABS[#5223] + ABS[#5230]] GT 0.000001]",
-        "(ABORT,MRFPOS: G54 MUST BE ZERO [X Y Z R] FOR THE MEASURING PROGRAM)",
+        f"G21 G90 G94 G17 G40 G80 {cs}",
+        f"o100 if [[ABS[#{b}] + ABS[#{b + 1}] + ABS[#{b + 2}] + ABS[#{b + 9}]] GT 0.000001]",
+        f"(ABORT,MRFPOS: {cs} MUST BE ZERO [X Y Z R] FOR THE MEASURING PROGRAM)",
         "o100 endif",
         "o101 if [#5210 NE 0]",
         "(ABORT,MRFPOS: A G92 OFFSET IS ACTIVE: G92.1 FIRST)",
@@ -935,9 +970,9 @@ def _lcnc(plan: MeasuringPlan, d: int = 6) -> list[str]:
         out += [
             f"(LOGOPEN,{plan.log})",
             f"(LOG,MRFPOS PLAN {plan.plan_id} {plan.n_points})",
-            "(LOG,MRFPOS FRAME LINUXCNC #5221 #5222 #5223 #5230 #5211 #5212 #5213)",
+            f"(LOG,MRFPOS FRAME LINUXCNC #{b} #{b + 1} #{b + 2} #{b + 9} #5211 #5212 #5213)",
         ]
-    b = plan.moves.backoff_mm
+    bo = plan.moves.backoff_mm
     for t in plan.touches:
         k, S, E, n = t.index, t.start, t.end, -t.approach
         base = 1000 + 10 * k
@@ -954,10 +989,10 @@ def _lcnc(plan: MeasuringPlan, d: int = 6) -> list[str]:
             f"o{base + 1} endif",
             f"G38.2 X{P(E[0])} Y{P(E[1])} Z{P(E[2])} F{P(plan.feeds.fast_mm_min)}",
             "G1 "
-            + " ".join(f"{a}[#{5061 + i}+[{P(b * n[i])}]]" for i, a in enumerate("XYZ"))
+            + " ".join(f"{a}[#{5061 + i}+[{P(bo * n[i])}]]" for i, a in enumerate("XYZ"))
             + f" F{P(plan.feeds.move_mm_min)}",
             "G38.2 "
-            + " ".join(f"{a}[#{5061 + i}-[{P(b * n[i])}]]" for i, a in enumerate("XYZ"))
+            + " ".join(f"{a}[#{5061 + i}-[{P(bo * n[i])}]]" for i, a in enumerate("XYZ"))
             + f" F{P(plan.feeds.slow_mm_min)}",
             f"(LOG,MRFPOS PROBE {k} #5061 #5062 #5063)",
             f"G1 X{P(S[0])} Y{P(S[1])} Z{P(S[2])} F{P(plan.feeds.move_mm_min)}",
@@ -1239,8 +1274,3 @@ def write_measuring_program(
         if not target.parent.is_dir():
             raise InputError(f"{target.parent}: no such folder")
     return {role: write_text_atomic(target, text) for role, (target, text) in texts.items()}
-
-
-def with_log(plan: MeasuringPlan, log: str) -> MeasuringPlan:
-    """The same plan writing its log to ``log``."""
-    return replace(plan, log=_check_log(log, plan.control))

@@ -62,16 +62,27 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._io import write_text_atomic
-from .._limits import check_limit
+from .._limits import check_limit, check_option
 from .._version import __version__
 from ..errors import InputError
 from ..geometry.pose import apply_pose, apply_pose_inverse, invert, pose_matrix, pose_vector
 from ..geometry.workpiece import Workpiece, load_workpiece
 from ..polishing.dwell import DwellMap, as_dwell_map
 from ..polishing.motion import RasterAxis, RasterPath, cell_boundaries, estimate_motion, raster_path
-from .defaults import CLEARANCE_MM, DECIMALS, FEED_DECIMALS, MAX_FEED_MM_MIN, check_decimals
+from .blocks import MAX_BLOCK_CHARS, check_blocks, check_name
+from .defaults import (
+    CLEARANCE_MM,
+    DECIMALS,
+    FEED_DECIMALS,
+    MAX_FEED_MM_MIN,
+    MAX_PROGRAM_NUMBER,
+    check_decimals,
+    check_program_size,
+    check_resolution,
+)
 
 __all__ = [
+    "MAX_BLOCK_CHARS",
     "TOOL_AXIS_CONVENTION",
     "MachineLimits",
     "MotionEstimate",
@@ -447,6 +458,7 @@ def plan_program(
         )
     if not np.isfinite(offset_mm):
         raise InputError(f"offset: must be finite, got {offset_mm!r}")
+    check_program_size(grid.dwell_s.shape, subdivide)
     path = raster_path(grid.x_mm, grid.y_mm, raster_axis=raster_axis, subdivide=subdivide)
     T = pose_matrix(g)
     R = T[:3, :3]
@@ -550,33 +562,25 @@ def format_number(values: ArrayLike, decimals: int) -> NDArray[np.str_]:
     controls), ``-0.0 → "0."``.
     """
     d = int(decimals)
-    v = np.round(np.asarray(values, dtype=float), d) + 0.0  # + 0.0 turns −0.0 into 0.0
+    v = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(v)) or np.any(np.abs(v) > MAX_PROGRAM_NUMBER):
+        bad = v.reshape(-1)[~(np.isfinite(v) & (np.abs(v) <= MAX_PROGRAM_NUMBER)).reshape(-1)][0]
+        raise InputError(
+            f"program: the number {bad:g} is not finite or beyond any machine's range "
+            f"(±{MAX_PROGRAM_NUMBER:g}); check the options that gave it"
+        )
+    v = np.round(v, d) + 0.0  # + 0.0 turns −0.0 into 0.0
     s = np.char.rstrip(np.char.mod(f"%.{d}f" if d > 0 else "%.0f.", v), "0")
     return np.where(s == "-0.", "0.", s)
 
 
-#: Longest extra block of a preamble, characters.
-MAX_BLOCK_CHARS = 256
-
-
 def check_preamble(blocks: Sequence[str], where: str = "preamble") -> tuple[str, ...]:
-    """Extra blocks for a program's set-up, each one block: no line break or other
-    control character (it would smuggle further blocks into the program), no ``%``
-    tape mark, at most :data:`MAX_BLOCK_CHARS` characters."""
-    out = []
-    for k, block in enumerate(blocks):
-        text = str(block)
-        bad = [ch for ch in text if ord(ch) < 32 or ord(ch) == 127]
-        if bad:
-            raise InputError(
-                f"{where}[{k}]: one block per entry: no line break or control character "
-                f"({bad[0]!r}) in {text[:40]!r}"
-            )
-        if "%" in text or len(text) > MAX_BLOCK_CHARS or not text.isascii():
-            raise InputError(f"{where}[{k}]: not a block of ASCII words: {text[:40]!r}")
-        if text.strip():
-            out.append(text.strip())
-    return tuple(out)
+    """Extra blocks for a program's set-up, each one safe block of NC words: the
+    whitelist grammar of :mod:`mrfpos.machine.blocks` (no line break, ``%`` or ``;``, no
+    comment that opens a file, balanced parentheses, no motion or program-flow word)."""
+    if isinstance(blocks, str):
+        blocks = [blocks]
+    return check_blocks(blocks, where)
 
 
 def _comment(text: str) -> str:
@@ -649,9 +653,11 @@ def format_gcode(
         int(feed_decimals) if isinstance(feed_decimals, np.integer) else feed_decimals,
         "feed decimals",
     )
-    if not (np.isfinite(clearance_mm) and clearance_mm >= 0):
-        raise InputError(f"clearance: must be a non-negative number of mm, got {clearance_mm!r}")
+    if clearance_mm != 0:
+        clearance_mm = check_option("move_mm", clearance_mm, "clearance")
+    job_name = check_name(job_name, "job name")
     p = program
+    check_resolution(decimals, p.dwell, "decimals")
     W = None if work_offset is None else pose_matrix(np.asarray(work_offset, dtype=float))
     created = created or _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     ny, nx = p.dwell.shape

@@ -25,15 +25,16 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
 from .._io import read_json_input, write_text_atomic
+from .._limits import check_count, check_option
+from .._schema import number, numbers
 from ..errors import InputError
-from .probe_log import ProbeReading
 from .probe_program import (
     DEFAULT_LOG,
     MeasuringPlan,
@@ -42,9 +43,11 @@ from .probe_program import (
     _check_log,
     _control,
     _plane_z,
-    _positive,
     _touch_lines,
 )
+
+if TYPE_CHECKING:  # probe_log reads a stylus file: at run time it imports this module
+    from .probe_log import ProbeReading
 
 __all__ = [
     "SphereFit",
@@ -60,6 +63,15 @@ __all__ = [
 
 Array = NDArray[np.float64]
 STYLUS_FORMAT = "mrfpos-stylus-1"
+#: The numbers of a calibration file (non-negative, finite).
+_STYLUS_NUMBERS = (
+    "effective_radius_mm",
+    "radius_std_mm",
+    "nominal_radius_mm",
+    "feed_mm_min",
+    "repeatability_mm",
+    "sphere_diameter_mm",
+)
 #: Largest |nominal − effective| radius accepted, mm: trigger probes pre-travel by µm to
 #: tens of µm; more means a wrong diameter, a wrong sphere or a wrong stylus.
 MAX_PRETRAVEL_MM = 0.05
@@ -73,9 +85,9 @@ def qualification_directions(n_points: int) -> Array:
     spaced). No two touches share a geometry: a trigger that latches at the next servo
     cycle overshoots by a phase that differs from touch to touch, and the fit's residual
     then shows the probe's real repeatability (rings of equal touches would hide it)."""
-    n = int(n_points)
-    if n < 5:
-        raise InputError(f"--points: a sphere fit needs at least 5 points, got {n}")
+    if isinstance(n_points, int) and n_points < 5:
+        raise InputError(f"--points: a sphere fit needs at least 5 points, got {n_points}")
+    n = check_count("touches", n_points, "--points")  # before anything of its size
     lo, hi = (math.sin(math.radians(e)) for e in ELEVATION_RANGE_DEG)
     k = np.arange(n - 1)
     s = hi - (hi - lo) * k / max(n - 2, 1)
@@ -121,8 +133,10 @@ def plan_qualification(
     c = np.asarray(sphere_centre, dtype=float)
     if c.shape != (3,) or not np.all(np.isfinite(c)):
         raise InputError(f"--sphere-centre: expected x,y,z in mm, got {sphere_centre!r}")
-    D = _positive(sphere_diameter_mm, "--sphere-diameter")
-    r = _positive(tip_radius_mm, "--tip-radius")
+    for v in c:
+        check_option("coordinate_mm", v, "--sphere-centre")
+    D = check_option("diameter_mm", sphere_diameter_mm, "--sphere-diameter")
+    r = check_option("tip_radius_mm", tip_radius_mm, "--tip-radius", positive=True)
     feeds = feeds or ProbeFeeds()
     moves = moves or ProbeMoves()
     dirs = qualification_directions(n_points)
@@ -257,7 +271,7 @@ class StylusCalibration:
 
     def probe_sigma_mm(self, n_points: int, *, latch_period_s: float = 0.0) -> float:
         """σ of one point to state to ``locate`` for n points (:func:`point_sigma_mm`)."""
-        return point_sigma_mm(self.to_dict(), n_points, latch_period_s=latch_period_s)
+        return point_sigma_mm(self, n_points, latch_period_s=latch_period_s)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -277,9 +291,65 @@ class StylusCalibration:
             "control": self.control,
         }
 
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "stylus calibration") -> StylusCalibration:
+        """Check a stylus calibration mapping (:meth:`to_dict`; ``pretravel_mm`` is derived).
+
+        Raises
+        ------
+        InputError
+            Naming ``where`` and the key: not a calibration of this format, a radius,
+            feed or σ missing, negative or not finite, an effective radius not positive,
+            or implausible for its ball (|nominal − effective| beyond
+            :data:`MAX_PRETRAVEL_MM`: a trigger pre-travels by µm, not by millimetres).
+        """
+        if not isinstance(data, Mapping) or data.get("format") != STYLUS_FORMAT:
+            raise InputError(
+                f"{where}: not an mrfpos stylus calibration (format {STYLUS_FORMAT!r})"
+            )
+        values = {}
+        for key in _STYLUS_NUMBERS:
+            if key not in data:
+                raise InputError(f"{where}: missing key {key!r}")
+            v = number(data[key], f"{where}: {key}")  # finite, not too large for a float
+            if v < 0:
+                raise InputError(f"{where}: {key}: expected a non-negative number, got {v!r}")
+            values[key] = v
+        if not values["effective_radius_mm"] > 0:
+            raise InputError(f"{where}: effective_radius_mm: must be positive")
+        r_eff, r_nom = values["effective_radius_mm"], values["nominal_radius_mm"]
+        if abs(r_nom - r_eff) > MAX_PRETRAVEL_MM:
+            raise InputError(
+                f"{where}: effective_radius_mm: {r_eff:g} mm for a ball of nominal {r_nom:g} mm "
+                f"is a pre-travel of {r_nom - r_eff:+.4g} mm (a trigger probe's is within "
+                f"±{MAX_PRETRAVEL_MM:g} mm): another stylus's calibration, or a corrupt one"
+            )
+        vectors = {
+            key: numbers(data.get(key, [0.0, 0.0, 0.0]), f"{where}: {key}", (3,))
+            for key in ("centre_mm", "centre_offset_mm", "centre_std_mm")
+        }
+        n = data.get("n_points", 0)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise InputError(f"{where}: n_points: expected a count, got {n!r}")
+        text = {}
+        for key in ("plan_id", "control"):
+            v = data.get(key, "")
+            if not isinstance(v, str):
+                raise InputError(f"{where}: {key}: expected a string")
+            text[key] = v
+        return cls(
+            **values,
+            **vectors,
+            n_points=n,
+            **text,
+        )
+
 
 def point_sigma_mm(
-    calibration: Mapping[str, Any], n_points: int, *, latch_period_s: float = 0.0
+    calibration: StylusCalibration | Mapping[str, Any],
+    n_points: int,
+    *,
+    latch_period_s: float = 0.0,
 ) -> float:
     """σ of one probe point to state to ``locate`` for n points from a calibration, mm.
 
@@ -294,12 +364,14 @@ def point_sigma_mm(
 
     Parameters
     ----------
-    calibration : mapping
+    calibration : StylusCalibration or mapping
         :func:`read_stylus` (or :meth:`StylusCalibration.to_dict`).
     n_points : int
     latch_period_s : float
         The controller's latch period T, s (0: none stated).
     """
+    if isinstance(calibration, StylusCalibration):
+        calibration = calibration.to_dict()
     rep = float(calibration["repeatability_mm"])
     sr = float(calibration["radius_std_mm"])
     quantum = float(calibration["feed_mm_min"]) / 60.0 * float(latch_period_s)
@@ -345,15 +417,32 @@ def write_stylus(path: str | Path, calibration: StylusCalibration) -> Path:
     return write_text_atomic(path, json.dumps(calibration.to_dict(), indent=2) + "\n")
 
 
-def read_stylus(path: str | Path) -> dict[str, Any]:
-    """Read and check a stylus calibration JSON (returned as the mapping)."""
-    data = read_json_input(path, "stylus calibration")
-    if not isinstance(data, Mapping) or data.get("format") != STYLUS_FORMAT:
-        raise InputError(f"{path}: not an mrfpos stylus calibration (format {STYLUS_FORMAT!r})")
-    for key in ("effective_radius_mm", "nominal_radius_mm", "feed_mm_min", "radius_std_mm"):
-        v = data.get(key)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
-            raise InputError(f"{path}: {key}: expected a non-negative number, got {v!r}")
-    if not data["effective_radius_mm"] > 0:
-        raise InputError(f"{path}: effective_radius_mm: must be positive")
-    return dict(data)
+def read_stylus(path: str | Path, *, nominal_radius_mm: float | None = None) -> StylusCalibration:
+    """Read a stylus calibration JSON (:func:`write_stylus`): the one reader of the file.
+
+    Parameters
+    ----------
+    path : path
+    nominal_radius_mm : float, optional
+        The nominal ball radius of the probe it is used with (the measuring plan's tip,
+        the workpiece file's probe): a calibration of another nominal radius is refused.
+
+    Raises
+    ------
+    InputError
+        What :meth:`StylusCalibration.from_dict` refuses; a nominal radius other than the
+        probe's.
+    """
+    cal = StylusCalibration.from_dict(read_json_input(path, "stylus calibration"), str(path))
+    if nominal_radius_mm is not None:
+        check_nominal_radius(cal, nominal_radius_mm, str(path))
+    return cal
+
+
+def check_nominal_radius(cal: StylusCalibration, nominal_radius_mm: float, where: str) -> None:
+    """Refuse a calibration whose nominal ball is not the probe's (``nominal_radius_mm``)."""
+    if abs(cal.nominal_radius_mm - float(nominal_radius_mm)) > 1e-6:
+        raise InputError(
+            f"{where}: nominal_radius_mm: {cal.nominal_radius_mm:g} mm, but the probe's ball is "
+            f"{float(nominal_radius_mm):g} mm: the calibration of another stylus"
+        )

@@ -2,7 +2,15 @@
 errors and the process errors of a real run, tolerance thresholds and budgets.
 
 Uses :mod:`mrfpos.geometry` (poses, normal contour error) and :mod:`mrfpos.surface`
-(surface maps) only.
+(surface maps) only. The modules, each importing only those above it (no circle):
+:mod:`.removal`, :mod:`.dwell`, :mod:`.motion`, :mod:`.defaults`, :mod:`.executors`
+(the building blocks); :mod:`.process` (the process model and where it comes from);
+:mod:`.pose_removal` (the removal a part at a pose receives); :mod:`.plan` (the dwell
+plan); :mod:`.realization` (one trial, :func:`simulate`); :mod:`.trials` (the one
+cases × trials driver, :func:`simulate_trials`); :mod:`.sweeps` (:func:`tolerance`:
+sweeps, thresholds and the budget); :mod:`.predict` (η at a located pose's
+uncertainty). No module is named as a function it holds, so
+``import mrfpos.polishing.trials`` is always a module.
 
 >>> from mrfpos.polishing import default_removal, default_surface_map, simulate
 >>> result = simulate(default_surface_map(), default_removal(), [0.4, 0, 0, 0, 0, 0],
@@ -23,14 +31,10 @@ from .dwell import (
     solve_newton,
 )
 from .executors import DaskExecutor, Executor, ProcessExecutor, SerialExecutor, get_executor
-from .process import (
-    ProcessModel,
-    ProcessTrial,
-    TrialSummary,
-    load_process,
-    realize,
-    simulate_trials,
-)
+from .plan import PolishingPlan, actual_removal, plan_options_for, plan_polishing, replan
+from .pose_removal import removal_at_pose, removal_map
+from .process import ProcessModel, load_process, resolve_process
+from .realization import ProcessTrial, SimulationResult, realize, simulate
 from .removal import (
     DEFAULT_DEPTH_MM,
     TABLE1_DEPTHS_MM,
@@ -43,16 +47,7 @@ from .removal import (
     depth_weights,
     read_removal_mat,
 )
-from .simulate import (
-    PolishingPlan,
-    SimulationResult,
-    actual_removal,
-    plan_polishing,
-    removal_map,
-    replan,
-    simulate,
-)
-from .tolerance import (
+from .sweeps import (
     PAPER_C_DEG,
     PAPER_ETA,
     PAPER_NORMAL_MM,
@@ -65,6 +60,7 @@ from .tolerance import (
     tolerance,
     tolerance_budget,
 )
+from .trials import Case, TrialStats, TrialSummary, run_cases, simulate_trials
 
 __all__ = [
     "DEFAULT_DEPTH_MM",
@@ -74,6 +70,7 @@ __all__ = [
     "PAPER_X_MM",
     "TABLE1_DEPTHS_MM",
     "Budget",
+    "Case",
     "DaskExecutor",
     "DofSweep",
     "DwellMap",
@@ -92,6 +89,7 @@ __all__ = [
     "SimulationResult",
     "ToleranceResult",
     "TransformedRemoval",
+    "TrialStats",
     "TrialSummary",
     "actual_removal",
     "default_removal",
@@ -102,11 +100,15 @@ __all__ = [
     "fit_map_to_part",
     "get_executor",
     "load_process",
+    "plan_options_for",
     "plan_polishing",
     "read_removal_mat",
     "realize",
+    "removal_at_pose",
     "removal_map",
     "replan",
+    "resolve_process",
+    "run_cases",
     "simulate",
     "simulate_trials",
     "solve_apg",

@@ -1,7 +1,7 @@
 """Grids, FFT convolution with cached kernel spectra, resampling and surface extension.
 
 Internal helpers of the polishing part (maps are resampled with
-:mod:`mrfpos.surface.resample`). The simulation grid is square, centred on
+:mod:`mrfpos.surface.resampling`). The simulation grid is square, centred on
 the workpiece origin with a node at (0, 0); dwell points sit on every ``stride``-th
 node, so a dwell field is turned into a field on the simulation grid by zero
 insertion (:meth:`SimGrid.upsample`) and back by sampling (:meth:`SimGrid.sample`).

@@ -40,7 +40,7 @@ from scipy import fft as sfft
 from scipy import optimize
 
 from .._io import atomic_path, read_npz_arrays
-from .._limits import check_limit
+from .._limits import COUNTS, check_limit
 from ..errors import InputError
 from ._grid import Convolver, SimGrid, extend_smooth
 
@@ -237,7 +237,7 @@ def load_dwell_npz(path: str | Path) -> DwellMap:
     InputError
         Naming the file: missing, unreadable, not an npz, a missing or bad array.
     """
-    arrays = read_npz_arrays(path, "dwell", max_arrays=8)
+    arrays = read_npz_arrays(path, "dwell", max_arrays=8, max_elements=COUNTS["dwell_points"].high)
     dwell = as_dwell_map(arrays, where=str(path))
     for key, quantity in (("x_mm", "coordinate_mm"), ("y_mm", "coordinate_mm")):
         a = getattr(dwell, key)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from typing import Any
@@ -29,7 +29,6 @@ __all__ = [
     "ProcessExecutor",
     "SerialExecutor",
     "get_executor",
-    "run_cases",
 ]
 
 CaseFn = Callable[[Any, Any], Any]
@@ -222,18 +221,3 @@ def get_executor(spec: Executor | str | None = None, *, workers: int | None = No
             f"executor: expected 'local', 'serial' or a scheduler address, got {spec!r}"
         )
     return DaskExecutor(spec.strip())
-
-
-def run_cases(
-    fn: CaseFn,
-    items: Iterable[Any],
-    *,
-    context: Any = None,
-    executor: Executor | str | None = None,
-    progress: bool = False,
-    label: str = "cases",
-) -> list[Any]:
-    """Convenience: ``get_executor(executor).map(fn, items, ...)``."""
-    return get_executor(executor).map(
-        fn, list(items), context=context, progress=progress, label=label
-    )

@@ -16,13 +16,15 @@ from numpy.typing import NDArray
 
 from .._arrays import bounding_box
 from ..errors import InputError
-from ..geometry.normal_error import NormalErrorResult, normal_error
+from ..geometry.contour import NormalErrorResult, normal_error
 from ..geometry.pose import DOF_NAMES
 from ..geometry.workpiece import Workpiece
 from .dwell import DwellMap
-from .process import ProcessModel, TrialSummary, simulate_trials
+from .plan import PolishingPlan
+from .process import ProcessModel
+from .realization import SimulationResult
 from .removal import RemovalFunction
-from .simulate import PolishingPlan, SimulationResult
+from .trials import TrialSummary, simulate_trials
 
 __all__ = [
     "K_SIGMA",
@@ -147,7 +149,7 @@ def predict_at_uncertainty(
     k_sigma : float
         Multiple of σ (default 2).
     process : ProcessModel or str, optional
-        The process model (:func:`~mrfpos.polishing.process.load_process`); None: none.
+        The process model (:func:`~mrfpos.polishing.process.resolve_process`); None: none.
     trials : int
         Its realisations (every case polished in each).
     executor : optional
@@ -232,7 +234,7 @@ def path_stretch(
     """Largest path length per unit raster step over the dwell area (≥ 1).
 
     The dwell area reaches the spot's half-extent beyond the clear aperture
-    (:func:`~mrfpos.polishing.simulate.plan_polishing`); a move over a cell of a curved
+    (:func:`~mrfpos.polishing.plan.plan_polishing`); a move over a cell of a curved
     part is longer than the raster step by √(1 + (∂f/∂s)²) along the raster axis s,
     so the dwell plan's feed limit is the machine's divided by this factor: the
     program then realises every planned dwell without raising it.

@@ -10,7 +10,9 @@
 - :mod:`~mrfpos.probe.limits`: the tolerance in use (a budget, the paper's values) and the
   one verdict (:func:`~mrfpos.probe.limits.judge`);
 - :mod:`~mrfpos.probe.model`: measurement models with analytic Jacobians;
-- :mod:`~mrfpos.probe.io`: probe CSV and vision JSON.
+- :mod:`~mrfpos.probe.io`: the probe CSV;
+- :mod:`~mrfpos.probe.records`: the records read back as written (vision prior, probe
+  reading with its sidecar, located pose) and their readers.
 """
 
 from .bounds import CramerRaoBound, Degeneracy, cramer_rao_bound, tolerance_verdict
@@ -21,12 +23,20 @@ from .compensation import (
     contact_points,
     fit_equidistant_profile,
 )
-from .io import read_probe_csv, read_vision_json, write_probe_csv
+from .io import read_probe_csv, write_probe_csv
 from .limits import ToleranceLimits, Verdict, judge, load_tolerance
 from .localize import Localization, locate
 from .model import predict_vision
 from .noise import PAPER_PROBE_NOISE, PAPER_VISION_STD, TOLERANCES, ProbeNoise
 from .plan import ProbePlan, compare_layouts, plan_probe
+from .records import (
+    LocatedPose,
+    ProbeReading,
+    VisionPrior,
+    read_located,
+    read_probe,
+    read_vision,
+)
 
 __all__ = [
     "PAPER_PROBE_NOISE",
@@ -36,10 +46,13 @@ __all__ = [
     "Degeneracy",
     "EquidistantProfile",
     "Localization",
+    "LocatedPose",
     "ProbeNoise",
     "ProbePlan",
+    "ProbeReading",
     "ToleranceLimits",
     "Verdict",
+    "VisionPrior",
     "check_tip_radius",
     "compare_layouts",
     "compensate",
@@ -51,8 +64,10 @@ __all__ = [
     "locate",
     "plan_probe",
     "predict_vision",
+    "read_located",
+    "read_probe",
     "read_probe_csv",
-    "read_vision_json",
+    "read_vision",
     "tolerance_verdict",
     "write_probe_csv",
 ]

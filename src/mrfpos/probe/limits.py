@@ -19,6 +19,20 @@ tolerance's own sensitivity model, RMS² = RMS_ideal² + Σ c_k e_k², with ever
 at once), *and* a probe fit consistent with its noise when that is known. Nothing is
 "within tolerance" when the predicted η is below 80 %, even if each DOF is inside its
 limit.
+
+The verdict is the conjunction of every check (``judge``): the kσ limits and η, the fit's
+χ² test at its stated level (p ≥ :data:`CHI2_P_MIN`), every cross-check (vision against
+probe, markers against C, stylus against plan, probe contacts on the part) and, where a
+nominal pose is known, the pose inside the fixture's capture range of it
+(:class:`CaptureRange`, :func:`check_capture`). Without a nominal pose the verdict says
+that the range was not checked.
+
+The capture range is how far from the nominal pose a part may sit and still be measured
+(the machine file's ``[fixture] capture = {xy_mm, z_mm, ab_deg, c_deg}``). A part beyond
+it was measured where the plan did not expect it: the camera saw another edge, or the
+probe touched another surface, and a pose that fits those readings is not the part's.
+:func:`default_capture` derives it from the measurement's own reach, never from the
+manual-alignment model (which would refuse every part put down without hand alignment).
 """
 
 from __future__ import annotations
@@ -41,14 +55,23 @@ from ..geometry.workpiece import SHIPPED_WORKPIECES
 from .noise import TOLERANCES
 
 __all__ = [
+    "CHI2_P_MIN",
+    "DEFAULT_FIELD_MM",
+    "DEFAULT_SEARCH_MM",
     "ETA_LEVEL",
     "K_SIGMA",
     "PAPER_SOURCE",
     "REGENERATE",
+    "WELL_INSIDE",
+    "CaptureRange",
     "ToleranceLimits",
     "Verdict",
+    "capture_offsets",
+    "check_capture",
+    "default_capture",
     "judge",
     "load_tolerance",
+    "machine_capture",
     "paper_tolerance",
     "shipped_budget_path",
 ]
@@ -57,6 +80,17 @@ __all__ = [
 ETA_LEVEL = 0.8
 #: The multiple of σ each DOF is judged at.
 K_SIGMA = 2.0
+#: A camera self-check failure its widened σ covers passes only while kσ of x, y and c
+#: stays inside this fraction of their limits (mrfpos.vision.checks.WELL_INSIDE).
+WELL_INSIDE = 0.5
+#: The χ² test's level: a fit whose residuals have p < this under the stated noise fails.
+CHI2_P_MIN = 1e-3
+#: The camera field (width, height on the part, mm) when no calibration says it: the
+#: paper's camera, 5472 × 3648 px of 2.4 µm at magnification 0.5.
+DEFAULT_FIELD_MM = (5472 * 0.0048, 3648 * 0.0048)
+#: The probe's search distance along a touch past its planned point when no machine
+#: file says it, mm (the measuring program's default overtravel, ``ProbeMoves``).
+DEFAULT_SEARCH_MM = 1.0
 PAPER_SOURCE = "paper Table 2 / §2.3 (X, Y 10 µm, Z 5 µm, A, B 0.005°, C 0.01°)"
 #: The command that regenerates a shipped part's budget file (``{name}``: the part).
 REGENERATE = (
@@ -239,6 +273,235 @@ def load_tolerance(
     return tol
 
 
+# -- the fixture's capture range ---------------------------------------------------------
+_CAPTURE_KEYS = ("xy_mm", "z_mm", "ab_deg", "c_deg")
+
+
+@dataclass(frozen=True)
+class CaptureRange:
+    """How far from the nominal pose a part may sit and still be measured.
+
+    The machine file's ``[fixture] capture = {xy_mm, z_mm, ab_deg, c_deg}``, or
+    :func:`default_capture` from the measurement's own reach.
+
+    Attributes
+    ----------
+    xy_mm : float
+        Largest lateral distance √(Δx² + Δy²) of the located pose from the nominal, mm.
+    z_mm : float
+        Largest |Δz|, mm.
+    ab_deg : float
+        Largest tilt between the part's z axis at the two poses (from a and b), deg.
+    c_deg : float
+        Largest |Δc| (wrapped to ±180°), deg.
+    source : str
+        Where the values come from, for every message.
+    """
+
+    xy_mm: float
+    z_mm: float
+    ab_deg: float
+    c_deg: float
+    source: str = "given"
+
+    def __post_init__(self) -> None:
+        for key in _CAPTURE_KEYS:
+            v = getattr(self, key)
+            number = isinstance(v, int | float) and not isinstance(v, bool)
+            if not number or not (math.isfinite(v) and v > 0):
+                raise InputError(f"{self.source}: {key}: expected a positive number, got {v!r}")
+            object.__setattr__(self, key, float(v))
+        if self.ab_deg > 90 or self.c_deg > 180:
+            raise InputError(f"{self.source}: ab_deg must be ≤ 90 and c_deg ≤ 180")
+
+    @classmethod
+    def from_mapping(
+        cls, data: Any, where: str, *, default: CaptureRange | None = None
+    ) -> CaptureRange:
+        """From a table ``{xy_mm, z_mm, ab_deg, c_deg}`` (the machine file's
+        ``[fixture] capture``); a key it leaves out comes from ``default`` (else refused)."""
+        if not isinstance(data, Mapping):
+            raise InputError(f"{where}: expected a table with {', '.join(_CAPTURE_KEYS)}")
+        unknown = sorted(set(map(str, data)) - set(_CAPTURE_KEYS))
+        if unknown:
+            raise InputError(
+                f"{where}: unknown key {unknown[0]!r} (expected {', '.join(_CAPTURE_KEYS)})"
+            )
+        values = {}
+        for key in _CAPTURE_KEYS:
+            if key in data:
+                v = data[key]
+                if isinstance(v, bool) or not isinstance(v, int | float) or not v > 0:
+                    raise InputError(f"{where}: {key}: expected a positive number, got {v!r}")
+                values[key] = data[key]
+            elif default is not None:
+                values[key] = getattr(default, key)
+            else:
+                raise InputError(f"{where}: missing key {key!r}")
+        src = (
+            where
+            if default is None or set(data) >= set(_CAPTURE_KEYS)
+            else (f"{where} (the rest: {default.source})")
+        )
+        return cls(**values, source=src)
+
+    @classmethod
+    def parse(cls, text: str, where: str = "--capture") -> CaptureRange:
+        """From ``"xy_mm,z_mm,ab_deg,c_deg"``."""
+        parts = [p.strip() for p in str(text).split(",")]
+        if len(parts) != 4:
+            raise InputError(f"{where}: expected xy_mm,z_mm,ab_deg,c_deg, got {text!r}")
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            raise InputError(f"{where}: not a number in {text!r}") from None
+        return cls(*vals, source=where)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in _CAPTURE_KEYS} | {"source": self.source}
+
+
+def default_capture(
+    workpiece: Any = None,
+    *,
+    field_mm: Sequence[float] | None = None,
+    search_mm: float | None = None,
+) -> CaptureRange:
+    """The capture range from the measurement's own reach.
+
+    Parameters
+    ----------
+    workpiece : Workpiece, optional
+        Its clear radius sets the tilt (the outermost touches are there) and its markers
+        (positions, size) the turn; without one the tilt is taken at a 50 mm radius and C
+        is not limited.
+    field_mm : (width, height), optional
+        The camera's field on the part, mm: the calibration's image size × pixel size
+        (``Calibration.image_size``, ``Calibration.pixel_size_mm``); default
+        :data:`DEFAULT_FIELD_MM` (the paper's camera).
+    search_mm : float, optional
+        How far past its planned point a touch searches, mm (the measuring program's
+        overtravel, the machine file's ``[probe]`` search distance); default
+        :data:`DEFAULT_SEARCH_MM`.
+
+    Returns
+    -------
+    CaptureRange
+        - x, y: half the smaller side of the field (an edge shot centred on the planned
+          edge loses the edge beyond it);
+        - z: the search distance (a touch finds the surface within it);
+        - a, b: the tilt that moves the surface at the clear radius r by the search
+          distance, atan(search / r);
+        - c: the turn that keeps every marker inside its planned shot: a marker at ρ from
+          the centre with half-diagonal m stays in a frame of half-side h while
+          2ρ sin(Δc/2) + m ≤ h.
+    """
+    fw, fh = (float(v) for v in (DEFAULT_FIELD_MM if field_mm is None else field_mm))
+    if not (math.isfinite(fw) and math.isfinite(fh) and fw > 0 and fh > 0):
+        raise InputError(f"capture: camera field: expected two positive sizes, got {field_mm!r}")
+    half = 0.5 * min(fw, fh)
+    search = DEFAULT_SEARCH_MM if search_mm is None else float(search_mm)
+    if not (math.isfinite(search) and search > 0):
+        raise InputError(f"capture: search distance: expected a positive number, got {search_mm!r}")
+    r = float(getattr(workpiece, "clear_radius_mm", 50.0) or 50.0)
+    ab = math.degrees(math.atan(search / r))
+    c = 180.0
+    markers = getattr(workpiece, "marker_positions_mm", None)
+    if markers is not None:
+        size = getattr(workpiece, "marker_size_mm", None)
+        m = 0.0 if size is None else 0.5 * float(np.hypot(*np.asarray(size, dtype=float)))
+        rho = float(np.max(np.hypot(*np.asarray(markers, dtype=float).T)))
+        room = max(half - m, 0.0)
+        if rho > 0:
+            c = min(180.0, math.degrees(2 * math.asin(min(room / (2 * rho), 1.0))))
+        c = max(c, 1e-6)
+    src = (
+        f"default: the camera's field {fw:.3g} × {fh:.3g} mm"
+        + (" of the paper's camera" if field_mm is None else "")
+        + f", the probe's search {search:g} mm"
+        + ("" if workpiece is None else f", {getattr(workpiece, 'name', 'the part')}")
+    )
+    return CaptureRange(half, search, max(ab, 1e-6), c, source=src)
+
+
+def machine_capture(
+    table: Mapping[str, Any] | None,
+    workpiece: Any = None,
+    *,
+    field_mm: Sequence[float] | None = None,
+    search_mm: float | None = None,
+    where: str = "machine file: fixture.capture",
+) -> CaptureRange:
+    """The capture range a machine file gives (``[fixture] capture``, None or missing keys:
+    :func:`default_capture` of ``workpiece``, ``field_mm`` and ``search_mm``)."""
+    default = default_capture(workpiece, field_mm=field_mm, search_mm=search_mm)
+    if not table:
+        return default
+    return CaptureRange.from_mapping(table, where, default=default)
+
+
+def capture_offsets(pose: ArrayLike, nominal: ArrayLike) -> dict[str, float]:
+    """How far ``pose`` lies from ``nominal``: xy_mm, z_mm, ab_deg (tilt between the z
+    axes), c_deg (wrapped), as :class:`CaptureRange` measures them."""
+    from ..geometry.pose import rotation_matrix
+
+    g = np.asarray(pose, dtype=float)
+    g0 = np.asarray(nominal, dtype=float)
+    if (
+        g.shape != (6,)
+        or g0.shape != (6,)
+        or not (np.all(np.isfinite(g)) and np.all(np.isfinite(g0)))
+    ):
+        raise InputError("capture: the pose and the nominal pose must be six finite numbers")
+    z1 = rotation_matrix(*np.radians(g[3:]))[:, 2]
+    z0 = rotation_matrix(*np.radians(g0[3:]))[:, 2]
+    tilt = math.degrees(math.acos(float(np.clip(z1 @ z0, -1.0, 1.0))))
+    return {
+        "xy_mm": float(np.hypot(g[0] - g0[0], g[1] - g0[1])),
+        "z_mm": float(abs(g[2] - g0[2])),
+        "ab_deg": tilt,
+        "c_deg": float(abs((g[5] - g0[5] + 180.0) % 360.0 - 180.0)),
+    }
+
+
+def check_capture(pose: ArrayLike, nominal: ArrayLike, capture: CaptureRange) -> str | None:
+    """Whether a located pose lies within the fixture's capture range of the nominal one.
+
+    Parameters
+    ----------
+    pose, nominal : (6,) array_like
+        The located and the nominal pose x, y, z, a, b, c (mm, deg).
+    capture : CaptureRange
+
+    Returns
+    -------
+    str or None
+        None when inside; else one line naming every exceeded range and its source (the
+        reason a verdict gives).
+    """
+    off = capture_offsets(pose, nominal)
+    units = {
+        "xy_mm": ("x, y", "mm"),
+        "z_mm": ("z", "mm"),
+        "ab_deg": ("a, b", "°"),
+        "c_deg": ("c", "°"),
+    }
+    over = []
+    for key in _CAPTURE_KEYS:
+        lim = getattr(capture, key)
+        if not off[key] <= lim:
+            name, unit = units[key]
+            over.append(
+                f"{off[key]:.4g} {unit} in {name} (capture {lim:.4g} {unit})".replace(" °", "°")
+            )
+    if not over:
+        return None
+    return (
+        f"the pose is {'; '.join(over)} from the nominal pose, outside the fixture's capture "
+        f"range ({capture.source}): another part, or a part not where its fixture puts it"
+    )
+
+
 @dataclass(frozen=True)
 class Verdict:
     """The one verdict on a located pose (module notes).
@@ -267,6 +530,8 @@ class Verdict:
     notes: tuple[str, ...]
     tolerance: ToleranceLimits
     k_sigma: float = K_SIGMA
+    capture_checked: bool = False
+    fit_consistent: bool | None = None
 
     def headline(self) -> str:
         """One line: the predicted η first, then the verdict and its reasons."""
@@ -286,6 +551,8 @@ class Verdict:
             "eta_source": self.eta_source,
             "eta_level": ETA_LEVEL,
             "k_sigma": self.k_sigma,
+            "fit_consistent": self.fit_consistent,
+            "capture_checked": self.capture_checked,
             "reasons": list(self.reasons),
             "notes": list(self.notes),
             "tolerance": self.tolerance.to_dict(),
@@ -302,6 +569,10 @@ def judge(
     fit_consistent: bool | None = None,
     k_sigma: float = K_SIGMA,
     vision_warnings: Sequence[str] = (),
+    cross_checks: Sequence[str] = (),
+    capture_reason: str | None = None,
+    capture_checked: bool = False,
+    vision_notes: Sequence[str] = (),
 ) -> Verdict:
     """Judge a located pose's uncertainty against the tolerance in use.
 
@@ -319,14 +590,27 @@ def judge(
         Whether the probe residuals agree with the stated noise (None: not tested).
     k_sigma : float
     vision_warnings : sequence of str
-        The camera's failed self-checks (the vision JSON's ``warnings``): their σ cannot
-        be trusted, so the pose is not within tolerance, and the verdict says why.
+        The camera's failed self-checks its σ does not cover (the vision JSON's
+        ``warnings``): their σ cannot be trusted, so the pose is not within tolerance,
+        and the verdict says why.
+    cross_checks : sequence of str
+        Failed cross-checks (vision against probe, markers against C, stylus against
+        plan, contacts off the part): each is a reason.
+    capture_reason : str, optional
+        :func:`check_capture`'s reason when the pose is outside the capture range.
+    capture_checked : bool
+        Whether the capture range was checked (a nominal pose was known); when not, a
+        note says so.
+    vision_notes : sequence of str
+        Failed self-checks whose effect the widened σ covers (the vision JSON's
+        ``covered``): carried into the notes, not reasons (docs/vision.md).
 
     Returns
     -------
     Verdict
         Within tolerance only when every DOF's kσ is inside its limit, the predicted η
-        (when there is one) is ≥ 80 % and the fit is consistent.
+        (when there is one) is ≥ 80 %, the fit is consistent, no cross-check failed and
+        the pose lies inside the capture range (when checked).
     """
     s = np.asarray(std, dtype=float)
     dofs: dict[str, dict[str, Any]] = {}
@@ -355,11 +639,38 @@ def judge(
             + (" although every DOF is inside its limit" if not outside else "")
         )
     if fit_consistent is False:
-        reasons.append("the probe residuals are far beyond the stated noise (χ² p < 0.001)")
+        reasons.append(
+            f"the probe residuals are far beyond the stated noise (χ² test p < {CHI2_P_MIN:g})"
+        )
     if vision_warnings:
         more = f" (and {len(vision_warnings) - 1} more)" if len(vision_warnings) > 1 else ""
         reasons.append(f"the camera's self-check failed: {vision_warnings[0]}{more}")
+    reasons += [str(c) for c in cross_checks]
+    if capture_reason:
+        reasons.append(capture_reason)
     notes = list(tolerance.notes)
+    if not capture_checked:
+        notes.append(
+            "the fixture's capture range was not checked (no nominal pose: give the "
+            "measuring plan or --nominal-pose)"
+        )
+    if vision_notes:
+        tight = [
+            d.upper()
+            for k, d in enumerate(DOF_NAMES)
+            if d in ("x", "y", "c") and not k_sigma * s[k] <= WELL_INSIDE * tolerance.limits[d]
+        ]
+        more = f" (and {len(vision_notes) - 1} more)" if len(vision_notes) > 1 else ""
+        if tight:
+            reasons.append(
+                f"the camera's self-check failed ({vision_notes[0]}{more}) and its widened σ "
+                f"is not well inside the budget ({k_sigma:g}σ beyond {WELL_INSIDE:g} of the "
+                f"limit in {', '.join(tight)})"
+            )
+        else:
+            notes += [
+                f"the camera's self-check failed within its widened σ: {w}" for w in vision_notes
+            ]
     if tolerance.eta_at_limits is not None and tolerance.eta_at_limits < ETA_LEVEL:
         notes.append(
             f"the model gives η {100 * tolerance.eta_at_limits:.1f} % with every DOF at these "
@@ -374,4 +685,6 @@ def judge(
         notes=tuple(notes),
         tolerance=tolerance,
         k_sigma=float(k_sigma),
+        capture_checked=bool(capture_checked),
+        fit_consistent=fit_consistent,
     )

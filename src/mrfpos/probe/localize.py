@@ -37,11 +37,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import chdtrc
 
-from .._schema import number
+from .._limits import check_count, check_option
 from ..errors import InputError
 from ..geometry.pose import DOF_NAMES, DOF_UNITS, compose, pose_matrix, pose_vector, rotation_matrix
 from ..geometry.surfaces import Surface
-from ..geometry.workpiece import Workpiece, c_angle_deg, load_workpiece
+from ..geometry.workpiece import Workpiece, c_angle_deg, load_workpiece, workpiece_digest
 from .bounds import (
     NULL_RATIO,
     Degeneracy,
@@ -53,8 +53,17 @@ from .bounds import (
     to_interface,
 )
 from .compensation import EquidistantProfile, check_tip_radius, fit_equidistant_profile
-from .io import parse_vision, vision_warnings
-from .limits import ToleranceLimits, Verdict, judge, load_tolerance
+from .limits import (
+    CHI2_P_MIN,
+    CaptureRange,
+    ToleranceLimits,
+    Verdict,
+    capture_offsets,
+    check_capture,
+    default_capture,
+    judge,
+    load_tolerance,
+)
 from .model import (
     VISION_MODELS,
     VisionModel,
@@ -65,6 +74,7 @@ from .model import (
     vision_residuals,
 )
 from .noise import default_probe_sigma_mm
+from .records import LocatedPose, VisionPrior
 
 __all__ = ["METHODS", "Localization", "PaperSettings", "locate"]
 
@@ -115,6 +125,20 @@ class Localization:
     stages : dict
         ``paper``: g0, g1 (after stage 1), the chosen stage-2 objectives and the front
         size. Empty for ``joint``.
+    verdict : Verdict
+    cross_checks : tuple of str
+        The failed cross-checks (camera against probe, markers against C, contacts off
+        the part): each is a reason of the verdict, and a warning.
+    capture : dict or None
+        With a nominal pose: ``{"nominal", "range", "offsets", "within", "reason"}``
+        (:func:`~mrfpos.probe.limits.check_capture`); None: not checked.
+    workpiece : str
+        The part located (its name).
+    workpiece_digest : str
+        Its :func:`~mrfpos.geometry.workpiece.workpiece_digest`: ``program`` and
+        ``offsets`` refuse the pose for another part.
+    tip_radius_source : str
+        Where the tip radius came from, in words ("" when the caller did not say).
     """
 
     pose: Array
@@ -139,6 +163,11 @@ class Localization:
     vision_model: str | None = None
     stages: dict[str, Any] = field(default_factory=dict, repr=False)
     verdict: Verdict | None = field(default=None, repr=False)
+    cross_checks: tuple[str, ...] = ()
+    capture: dict[str, Any] | None = field(default=None, repr=False)
+    workpiece: str = ""
+    workpiece_digest: str = ""
+    tip_radius_source: str = ""
 
     @property
     def within_tolerance(self) -> bool:
@@ -147,12 +176,6 @@ class Localization:
         if self.verdict is not None:
             return self.verdict.within
         return all(bool(v["ok"]) for v in self.tolerance.values())
-
-    @property
-    def scaled_covariance(self) -> Array:
-        """Covariance scaled by the fit's χ²/dof (the residual-based estimate)."""
-        f = self.chi2_per_dof if np.isfinite(self.chi2_per_dof) else 1.0
-        return self.covariance * f
 
     def to_dict(self) -> dict[str, Any]:
         """The contract's localization JSON plus the further keys."""
@@ -187,7 +210,27 @@ class Localization:
             "tip_radius_mm": self.tip_radius_mm,
             "vision_model": self.vision_model,
             "stages": self.stages,
+            "cross_checks": list(self.cross_checks),
+            "capture": self.capture,
+            "workpiece": self.workpiece,
+            "workpiece_digest": self.workpiece_digest,
+            "tip_radius_source": self.tip_radius_source,
         }
+
+    @property
+    def located(self) -> LocatedPose:
+        """What the steps after the localization use (as :func:`~.records.read_located`
+        reads it back from :meth:`to_dict`)."""
+        return LocatedPose(
+            pose=self.pose,
+            std=self.std,
+            covariance=self.covariance,
+            workpiece=self.workpiece,
+            workpiece_digest=self.workpiece_digest,
+            tip_radius_mm=self.tip_radius_mm,
+            method=self.method,
+            within_tolerance=self.within_tolerance,
+        )
 
     def __str__(self) -> str:
         lines = [f"pose ({self.method}):"]
@@ -245,6 +288,8 @@ def _resolve_sigma(probe_sigma: float | ArrayLike | None, n: int) -> Array:
         raise InputError(f"probe_sigma: expected a number or {n} numbers (mm)") from None
     if not np.all(np.isfinite(s)) or np.any(s <= 0):
         raise InputError(f"probe_sigma: must be positive and finite, got {probe_sigma}")
+    for v in np.unique(s):
+        check_option("probe_sigma_mm", v, "probe_sigma")
     return s
 
 
@@ -459,6 +504,12 @@ class PaperSettings:
     n_gen: int = 100
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        check_count("population", self.pop_size, "pop_size")
+        check_count("generations", self.n_gen, "n_gen")
+        check_count("evaluations", int(self.pop_size) * int(self.n_gen), "pop_size × n_gen")
+        check_count("seed", self.seed, "seed")
+
 
 @dataclass(frozen=True, eq=False)
 class _Problem:
@@ -492,7 +543,7 @@ class _Problem:
 def _problem(
     workpiece: Workpiece | str,
     points: ArrayLike,
-    vision: Mapping[str, Any] | None,
+    vision: VisionPrior | None,
     tip_radius: float,
     probe_sigma: float | ArrayLike | None,
     method: str,
@@ -508,7 +559,7 @@ def _problem(
     check_tip_radius(wp.surface, r_tip, wp.clear_radius_mm * 1.05)
     prior = vision_value = None
     if vision is not None:
-        vision_value, vision_std = parse_vision(vision)
+        vision_value, vision_std = vision.value, vision.std_array
         prior = (
             np.array([vision_value[0], vision_value[1], np.radians(vision_value[2])]),
             np.array([vision_std[0], vision_std[1], np.radians(vision_std[2])]),
@@ -677,23 +728,14 @@ def _solve_paper(pb: _Problem, theta0: Array, settings: PaperSettings, max_iter:
 MARKER_C_TOLERANCE_DEG = 0.01
 
 
-def _marker_consistency(wp: Workpiece, vision: Mapping[str, Any] | None) -> list[str]:
+def _marker_consistency(wp: Workpiece, vision: VisionPrior | None) -> list[str]:
     """A vision result that lists its two markers: its C against theirs (eq. 20)."""
-    markers = None if vision is None else vision.get("markers")
-    if not markers or wp.marker_positions_mm is None:
+    if vision is None or vision.markers_mm is None or wp.marker_positions_mm is None:
         return []
-    if not isinstance(markers, list) or len(markers) != 2:
-        raise InputError("vision: markers: expected two markers with x, y (mm)")
-    m = [
-        [
-            number(mk.get(k) if isinstance(mk, Mapping) else None, f"vision: markers[{i}]: {k}")
-            for k in ("x", "y")
-        ]
-        for i, mk in enumerate(markers)
-    ]
+    m = vision.markers_mm
     p1, p2 = wp.marker_positions_mm
     c_markers = c_angle_deg(m[0], m[1], p1, p2)
-    value, std = parse_vision(vision)
+    value, std = vision.value, vision.std_array
     d = (value[2] - c_markers + 180.0) % 360.0 - 180.0
     if abs(d) <= max(MARKER_C_TOLERANCE_DEG, 5 * std[2]):
         return []
@@ -711,10 +753,12 @@ def _result(
     outlier_sigma: float,
     max_iter: int,
     tolerance: ToleranceLimits,
-    vision: Mapping[str, Any] | None = None,
-    vision_warnings: tuple[str, ...] = (),
+    vision: VisionPrior | None = None,
+    nominal_pose: ArrayLike | None = None,
+    capture: CaptureRange | None = None,
 ) -> Localization:
     """Covariance from the stated noise, χ², degeneracy and per-point checks at the solution."""
+    vision_warnings = () if vision is None else vision.warnings
     warnings = list(fit.warnings) + [f"vision: {w}" for w in vision_warnings]
     if pb.r_tip == 0 and pb.wp.tip_radius_mm:
         warnings.append(
@@ -746,7 +790,8 @@ def _result(
     chi2_dof = chi2 / dof if dof > 0 else float("nan")
     degeneracy = analyze_degeneracy(pb.wp, info_probe)
     warnings = degeneracy.messages(with_vision=pb.prior is not None) + warnings
-    if dof > 0 and chdtrc(dof, chi2) < 1e-3:
+    fit_consistent = None if dof <= 0 else bool(chdtrc(dof, chi2) >= CHI2_P_MIN)
+    if fit_consistent is False:
         warnings.append(
             f"χ²/dof = {chi2_dof:.3g}: the residuals are {np.sqrt(chi2_dof):.2g}× what the "
             "stated noise allows (wrong σ, a bad point, or the wrong workpiece)"
@@ -757,21 +802,55 @@ def _result(
             f"point {k} is {z[k]:.1f} σ off the surface ({1e3 * res[k]:+.1f} µm): a bad "
             "trigger? (robust=True drops it)"
         )
-    warnings += _marker_consistency(pb.wp, vision)
+    cross = _marker_consistency(pb.wp, vision)
     if pb.prior is not None:
         # the camera against the probe, where the probe fixes the DOF (elsewhere the fit
         # follows the camera and the residual is ~0): a misread marker, a wrong C reference
         zv = np.abs(rv / pb.prior[1])
         for k in np.flatnonzero(zv > outlier_sigma):
             off = f"{1e3 * rv[k]:+.1f} µm" if k < 2 else f"{np.degrees(rv[k]):+.4f}°"
-            warnings.append(
+            cross.append(
                 f"the probe's {'xyc'[k]} is {off} ({zv[k]:.1f} σ) from the camera's: a misread "
                 "edge or marker, or the camera's reference is off"
             )
     rho = np.hypot(contacts[:, 0], contacts[:, 1])
-    for k in np.flatnonzero(rho > pb.wp.clear_radius_mm * 1.001):
+    edge = 0.5 * pb.wp.outline_diameter_mm
+    off_part = np.flatnonzero((rho > edge * 1.001) & inl)
+    if off_part.size:
+        cross.append(
+            f"{off_part.size} probe contact{'s' if off_part.size > 1 else ''} (point "
+            f"{off_part[0]}, r = {rho[off_part[0]]:.2f} mm) lie beyond the part's edge (r = "
+            f"{edge:g} mm): the probe touched no surface of this part there (a pose or a "
+            "camera result of another part?)"
+        )
+    for k in np.flatnonzero((rho > pb.wp.clear_radius_mm * 1.001) & (rho <= edge * 1.001)):
         warnings.append(f"point {k} touches outside the clear aperture (r = {rho[k]:.2f} mm)")
+    warnings += cross
     g = internal_to_pose(fit.theta)
+    capture_info, capture_reason = None, None
+    if nominal_pose is not None:
+        g0 = np.asarray(nominal_pose, dtype=float)
+        rng = capture or default_capture(
+            pb.wp, field_mm=None if vision is None else vision.field_mm
+        )
+        capture_reason = check_capture(g, g0, rng)
+        capture_info = {
+            "nominal": g0.tolist(),
+            "range": rng.to_dict(),
+            "offsets": capture_offsets(g, g0),
+            "within": capture_reason is None,
+            "reason": capture_reason,
+        }
+    verdict = judge(
+        std,
+        tolerance,
+        vision_warnings=vision_warnings,
+        fit_consistent=fit_consistent,
+        cross_checks=cross,
+        capture_reason=capture_reason,
+        capture_checked=nominal_pose is not None,
+        vision_notes=() if vision is None else vision.covered,
+    )
     return Localization(
         pose=g,
         covariance=cov,
@@ -784,7 +863,7 @@ def _result(
         dof=dof,
         chi2_per_dof=chi2_dof,
         method=method,
-        verdict=(verdict := judge(std, tolerance, vision_warnings=vision_warnings)),
+        verdict=verdict,
         tolerance=verdict.dofs,
         degeneracy=degeneracy,
         warnings=tuple(warnings),
@@ -795,6 +874,10 @@ def _result(
         tip_radius_mm=pb.r_tip,
         vision_model=pb.vision_model if pb.prior is not None else None,
         stages=fit.stages,
+        cross_checks=tuple(cross),
+        capture=capture_info,
+        workpiece=pb.wp.name,
+        workpiece_digest=workpiece_digest(pb.wp),
     )
 
 
@@ -803,7 +886,7 @@ def locate(
     workpiece: Workpiece | str,
     points: ArrayLike,
     *,
-    vision: Mapping[str, Any] | None = None,
+    vision: VisionPrior | Mapping[str, Any] | None = None,
     tip_radius: float = 0.0,
     probe_sigma: float | ArrayLike | None = None,
     method: str = "joint",
@@ -815,6 +898,8 @@ def locate(
     max_iter: int = 100,
     paper: PaperSettings | None = None,
     tolerance: ToleranceLimits | str | None = None,
+    nominal_pose: ArrayLike | None = None,
+    capture: CaptureRange | None = None,
 ) -> Localization:
     """Locate the workpiece: its pose g (T = G(g), p_M = T p_W) from probe points.
 
@@ -824,8 +909,10 @@ def locate(
         The part (or a path / shipped name for :func:`~mrfpos.load_workpiece`).
     points : (n, 3) array_like
         Ball-centre machine coordinates at trigger, mm.
-    vision : mapping, optional
-        The camera's result, keys ``x``, ``y`` (mm), ``c`` (deg), ``std`` (3 values).
+    vision : VisionPrior or mapping, optional
+        The camera's result (:func:`~mrfpos.probe.records.read_vision`; a mapping with
+        keys ``x``, ``y`` (mm), ``c`` (deg), ``std`` (3 values) is checked by
+        :meth:`VisionPrior.from_dict <mrfpos.probe.records.VisionPrior.from_dict>`).
         Needed by ``paper``; for ``joint`` a prior on x, y, c. Its ``warnings`` (failed
         self-checks allowed through) go into the result's warnings and its verdict: the
         pose is then not within tolerance, and says why.
@@ -852,6 +939,14 @@ def locate(
     tolerance : ToleranceLimits or str, optional
         The tolerance the pose is judged against (:func:`~mrfpos.probe.limits.load_tolerance`:
         ``"paper"``, a tolerance JSON's path, or None for the shipped part's own budget).
+    nominal_pose : (6,) array_like, optional
+        Where the fixture puts the part (the measuring plan's, ``--nominal-pose``): the
+        located pose must lie within ``capture`` of it to be within tolerance. Without
+        one the verdict says the capture range was not checked.
+    capture : CaptureRange, optional
+        The fixture's capture range; default
+        :func:`~mrfpos.probe.limits.default_capture` (the camera field from the vision
+        result's ``field_mm`` when it has one).
 
     Returns
     -------
@@ -864,9 +959,9 @@ def locate(
         finite), a bad vision mapping, a tip radius at the local radius of curvature,
         or points that lie nowhere near the surface.
     """
-    pb = _problem(
-        workpiece, points, vision, tip_radius, probe_sigma, method, vision_model, approach
-    )
+    max_iter = check_count("iterations", max_iter, "max_iter")
+    prior = None if vision is None else VisionPrior.from_dict(vision)
+    pb = _problem(workpiece, points, prior, tip_radius, probe_sigma, method, vision_model, approach)
     theta0 = _start(pb, initial)
     if method == "joint":
         fit = _solve_joint(
@@ -875,6 +970,11 @@ def locate(
     else:
         fit = _solve_paper(pb, theta0, paper or PaperSettings(), max_iter)
     tol = load_tolerance(tolerance, pb.wp.name)
+    g0 = None
+    if nominal_pose is not None:
+        g0 = np.asarray(nominal_pose, dtype=float)
+        if g0.shape != (6,) or not np.all(np.isfinite(g0)):
+            raise InputError("nominal_pose: expected six finite numbers x, y, z, a, b, c")
     return _result(
         pb,
         fit,
@@ -882,6 +982,7 @@ def locate(
         outlier_sigma=outlier_sigma,
         max_iter=max_iter,
         tolerance=tol,
-        vision=vision,
-        vision_warnings=vision_warnings(vision),
+        vision=prior,
+        nominal_pose=g0,
+        capture=capture,
     )

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._limits import check_option
 from ..errors import InputError
 from ..geometry.pose import apply_pose, pose_matrix
 from ..geometry.workpiece import Workpiece
@@ -283,7 +284,11 @@ def plan_probe(
     r_tip = 0.0 if r_tip is None else float(r_tip)
     radius = radius_fraction * workpiece.clear_radius_mm
     check_tip_radius(workpiece.surface, r_tip, radius)
-    sigma = default_probe_sigma_mm() if probe_sigma_mm is None else float(probe_sigma_mm)
+    sigma = (
+        default_probe_sigma_mm()
+        if probe_sigma_mm is None
+        else check_option("probe_sigma_mm", probe_sigma_mm, "probe sigma")
+    )
     if layout == "ring":
         xy = ring_layout(n, radius)
     elif layout == "grid":

@@ -11,7 +11,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from .._io import save_figure
-from ..geometry.normal_error import PAPER_COMBINED_UM, NormalErrorResult, NormalErrorSweep
+from ..geometry.contour import PAPER_COMBINED_UM, NormalErrorResult, NormalErrorSweep
 
 
 def map_extent(x_mm, y_mm) -> list[float]:  # type: ignore[no-untyped-def]

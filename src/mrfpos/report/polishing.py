@@ -10,9 +10,9 @@ from matplotlib.figure import Figure
 from scipy import ndimage
 
 from .._io import save_figure
+from ..polishing.realization import SimulationResult
 from ..polishing.removal import TABLE1_DEPTHS_MM, MRFRemoval, RemovalFunction
-from ..polishing.simulate import SimulationResult
-from ..polishing.tolerance import ETA_THRESHOLD, PAPER_ETA, ToleranceResult
+from ..polishing.sweeps import ETA_THRESHOLD, PAPER_ETA, ToleranceResult
 from ..surface.plot import draw_map, map_title
 
 __all__ = [

@@ -20,7 +20,6 @@ CSV, manifest and calibration files.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -43,7 +42,6 @@ __all__ = [
     "CameraModel",
     "PartShots",
     "Scene",
-    "load_truth",
     "part_scene",
     "plan_part_shots",
     "render_calibration_sequence",
@@ -1228,8 +1226,3 @@ def repeatability_study(
         "std_reported": tuple(np.mean(np.array(reported), axis=0)),
         "seconds": float(np.mean(secs)),
     }
-
-
-def load_truth(folder: str | Path) -> dict[str, Any]:
-    """The ``truth.json`` written beside a manifest by :func:`write_part_shots`."""
-    return json.loads((Path(folder) / "truth.json").read_text(encoding="utf-8"))

@@ -33,15 +33,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
-from ..geometry.normal_error import NormalErrorResult, normal_error
+from ..geometry.contour import NormalErrorResult, normal_error
 from ..geometry.workpiece import SHIPPED_WORKPIECES, Workpiece, load_workpiece
 from ..machine.timing import SelfPositioningTimes, setup_comparison
 from ..polishing.defaults import default_surface_map
-from ..polishing.process import ProcessModel, TrialSummary, load_process, simulate_trials
-from ..polishing.removal import default_removal
-from ..polishing.simulate import plan_polishing
-from ..polishing.tolerance import ToleranceResult, plan_options_for
-from ..polishing.tolerance import tolerance as tolerance_analysis
+from ..polishing.executors import get_executor
+from ..polishing.plan import PolishingPlan, plan_options_for, plan_polishing
+from ..polishing.process import ProcessModel, resolve_process
+from ..polishing.removal import RemovalFunction, default_removal
+from ..polishing.sweeps import ToleranceResult
+from ..polishing.sweeps import tolerance as tolerance_analysis
+from ..polishing.trials import TrialSummary, simulate_trials, trial_count
 from ..probe.limits import K_SIGMA, ToleranceLimits, Verdict, judge, load_tolerance
 from .alignment import ManualAlignmentModel, manual_alignment_model
 from .virtual import CalibrationRun, SelfPositioningRun, VirtualMachine
@@ -233,6 +235,21 @@ def initial_map(workpiece: Workpiece, *, pixel_mm: float, seed: int, clear_apert
     return m.with_heights(m.height_nm * (_initial_rms_nm(workpiece.surface.kind) / rms))
 
 
+def part_plan(
+    workpiece: Workpiece,
+    model: ProcessModel,
+    *,
+    grid_mm: float,
+    seed: int,
+    removal: RemovalFunction | None = None,
+) -> PolishingPlan:
+    """The dwell plan of a part's initial map (:func:`initial_map`, seeded by ``seed``),
+    with the feed limit of the process model's machine (the demo's §4 experiment)."""
+    surface_map = initial_map(workpiece, pixel_mm=grid_mm, seed=seed)
+    opts = plan_options_for(model, {"spacing_mm": grid_mm})
+    return plan_polishing(surface_map, removal or default_removal(), workpiece=workpiece, **opts)
+
+
 def load_parts(parts: tuple[str, ...]) -> list[Workpiece]:
     """Load the demo's workpieces, refusing two with the same name (results are by name).
 
@@ -286,8 +303,8 @@ def run_demo(
     step : callable, optional
         Called with a short label before each long step (progress reporting).
     process : ProcessModel or str, optional
-        The process model (:func:`~mrfpos.polishing.process.load_process`; "none": the
-        paper's simulation, positioning only).
+        The process model (:func:`~mrfpos.polishing.process.resolve_process`; "none" or
+        None: the paper's simulation, positioning only).
     trials : int
         Its realisations per part.
     tolerance : ToleranceLimits or str, optional
@@ -298,11 +315,9 @@ def run_demo(
     executor, workers
         Where the trials run (:func:`~mrfpos.polishing.executors.get_executor`).
     """
-    from ..polishing.executors import get_executor
-
     t0 = time.perf_counter()
     workpieces = load_parts(parts)
-    model = load_process(process, seed=seed) if process is not None else ProcessModel.none()
+    model = resolve_process(process, seed=seed)
     vm = machine or VirtualMachine()
     say = step or (lambda _label: None)
     ex = get_executor(executor, workers=workers)
@@ -322,12 +337,10 @@ def run_demo(
             say(f"{wp.name}: the paper's stepwise NSGA-II localization")
             paper_run = vm.relocate(run, method="paper", tolerance=tol)
         say(f"{wp.name}: dwell plan and polishing in {trials} process trials")
-        surface_map = initial_map(wp, pixel_mm=grid_mm, seed=seed * 1000 + k)
-        opts = plan_options_for(model, {"spacing_mm": grid_mm})
-        plan = plan_polishing(surface_map, removal, workpiece=wp, **opts)
+        plan = part_plan(wp, model, grid_mm=grid_mm, seed=seed * 1000 + k, removal=removal)
         plans[wp.name] = plan
         alignment = manual_alignment_model(wp)
-        n = trials if model.enabled else 1
+        n = trial_count(model, trials)
         # further manual alignments: their own stream, so the hidden poses do not depend
         # on the number of trials
         more = alignment.sample(np.random.default_rng([seed, k, 1]), n - 1).reshape(-1, 6)
@@ -339,12 +352,19 @@ def run_demo(
         ts = simulate_trials(plan, poses, process=model, trials=n, executor=ex)
         assert isinstance(ts, dict)
         at = ts.pop("at_2sigma")
+        loc = run.localization
         verdict = judge(
-            run.localization.std,
+            loc.std,
             tol,
             predicted_eta=float(np.mean(at.eta)),
             eta_source=f"the part's map polished with every DOF at +{K_SIGMA:g}σ at once "
             f"({at.process}, {at.trials} trials)",
+            fit_consistent=None if loc.verdict is None else loc.verdict.fit_consistent,
+            vision_warnings=run.vision.warnings,
+            vision_notes=run.vision.covered,
+            cross_checks=loc.cross_checks,
+            capture_reason=(loc.capture or {}).get("reason"),
+            capture_checked=loc.capture is not None,
         )
         results[wp.name] = DemoPart(
             name=wp.name,

@@ -3,7 +3,7 @@
 - :mod:`.map`: :class:`SurfaceMap` (heights in nm on a regular grid, NaN where
   invalid), :class:`Aperture`, :class:`SurfaceStats`.
 - :mod:`.fit`: piston/tilt/power removal and Zernike fits (Noll or ANSI order).
-- :mod:`.resample`: NaN-aware resampling, cropping and dropout filling.
+- :mod:`.resampling`: NaN-aware resampling, cropping and dropout filling.
 - :mod:`.io`: :func:`~mrfpos.surface.io.read_surface` and
   :func:`~mrfpos.surface.io.write_surface` (Zygo .dat/.datx, text, NumPy); imported
   on demand (it needs h5py).
@@ -12,7 +12,7 @@
 
 from .fit import FormFit, ZernikeFit, fit_form, fit_zernike, remove_form
 from .map import Aperture, SurfaceMap, SurfaceStats, convergence_ratio, parse_aperture
-from .resample import crop, fill_dropouts, resample, resample_to, sample
+from .resampling import crop, fill_dropouts, resample, resample_to, sample
 
 __all__ = [
     "Aperture",

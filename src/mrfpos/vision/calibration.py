@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._io import read_csv_numbers, read_json_input, write_json_atomic
-from .._limits import check_limit
+from .._limits import check_count, check_limit
 from .._schema import integer, number, numbers
 from ..errors import InputError
 from .distortion import LensDistortion, half_diagonal_px
@@ -316,6 +316,7 @@ def parse_image_size(text: str) -> tuple[int, int]:
         ) from None
     if w < 2 or h < 2:
         raise InputError(f"--image-size: width and height must be at least 2, got {text!r}")
+    check_count("image_pixels", w * h, f"--image-size {w}x{h}")  # the frames read hold no more
     return w, h
 
 

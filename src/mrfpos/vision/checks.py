@@ -34,6 +34,29 @@ The checks and why their limits are what they are (docs/vision.md has the table)
   finder's precision predicts (when the calibration records it);
 - **calibration distortion** — an affine calibration whose residual shows radial
   distortion.
+
+**Refuse what matters, warn what does not.** A failed check refuses the result (one line,
+exit 2) unless ``--allow-warnings``, and then it is a reason of every verdict — except a
+failure the result's widened σ covers (:func:`covered_by_sigma`): a smooth, small
+departure whose effect on the centre is bounded by a figure the result has. Then the
+result's σ is widened by that figure (:func:`widening`), the message goes into its
+``covered`` list, and the verdict carries it as a note — as long as the widened kσ stays
+well inside the budget (half the limit, :data:`WELL_INSIDE`; else it is a reason):
+
+- **shot agreement, curvature** up to :data:`COVER_FACTOR` × its limit: a bend of the arcs
+  (lens distortion, an ellipse read as a circle) is zero-mean along each arc; its unseen
+  part is taken as an offset of that shot of the bend's size, and the centre's variance
+  grows as for random shot offsets;
+- **calibration residual** up to :data:`COVER_FACTOR` × its limit, and **calibration
+  distortion** up to :data:`MAX_COVERED_DISTORTION_PX`: the nine-point residual (RMS) is
+  taken as an error of every shot's position, σ²/2 on x and y (two shots each) and
+  2σ²/L² on C, as a stated stage error is.
+
+Every other failure refuses: a shot's offset or trend (a wrong stage position moves the
+centre by half of it, unseen by σ), leave-one-out, the outline fit, edge residual and
+edge points (a glint, a bevel or a hidden edge biases by tens of µm), the diameter (another
+part or edge), the markers (a wrong marker turns C by more than its σ), and a covered
+kind beyond its factor (no longer a small smooth departure). docs/vision.md has the table.
 """
 
 from __future__ import annotations
@@ -50,11 +73,25 @@ from ..errors import InputError
 from .edges import correlation_factor
 
 __all__ = [
+    "COVER_FACTOR",
+    "MAX_COVERED_DISTORTION_PX",
+    "WELL_INSIDE",
     "Check",
     "GroupSystematics",
+    "covered_by_sigma",
     "enforce_checks",
     "group_systematics",
+    "split_checks",
 ]
+
+#: A failed check of a covered kind is covered up to this many times its limit.
+COVER_FACTOR = 3.0
+#: The largest radial lens distortion (px at the frame corner) an affine calibration's
+#: result is given with a widened σ; more needs a dot-grid calibration.
+MAX_COVERED_DISTORTION_PX = 2.0
+#: A covered failure passes a verdict only while kσ of the widened result stays inside
+#: this fraction of each limit (``mrfpos.probe.limits.judge``).
+WELL_INSIDE = 0.5
 
 Array = NDArray[np.float64]
 
@@ -75,6 +112,9 @@ class Check:
     passed : bool
     message : str
         One line naming the shot and the figure (for a failed check, what to do).
+    term : str
+        Which figure of a multi-figure check failed (shot agreement: ``"offset"``,
+        ``"trend"`` or ``"curvature"``); empty otherwise.
     """
 
     name: str
@@ -84,6 +124,12 @@ class Check:
     unit: str
     passed: bool
     message: str
+    term: str = ""
+
+    @property
+    def covered(self) -> bool:
+        """A failure the widened σ covers (:func:`covered_by_sigma`)."""
+        return covered_by_sigma(self)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -94,6 +140,8 @@ class Check:
             "unit": self.unit,
             "passed": self.passed,
             "message": self.message,
+            "term": self.term,
+            "covered": self.covered,
         }
 
 
@@ -156,6 +204,34 @@ def group_systematics(
     sigma2 = float(res @ res) / max(n - 3, 1)
     cov = sigma2 * np.linalg.inv(V.T @ V) * rho
     return GroupSystematics(coef, np.sqrt(np.maximum(np.diag(cov), 0.0)), n)
+
+
+def covered_by_sigma(check: Check) -> bool:
+    """Whether a failed check is one the result's widened σ covers (module notes)."""
+    if check.passed or not (math.isfinite(check.value) and math.isfinite(check.limit)):
+        return False
+    if check.name == "shot agreement" and check.term == "curvature":
+        return check.value <= COVER_FACTOR * check.limit
+    if check.name == "calibration residual":
+        return check.value <= COVER_FACTOR * check.limit
+    if check.name == "calibration distortion":
+        return check.value <= MAX_COVERED_DISTORTION_PX
+    return False
+
+
+def split_checks(
+    checks: Iterable[Check], allow_warnings: bool
+) -> tuple[tuple[str, ...], tuple[Check, ...]]:
+    """The failed checks: (messages of those that refuse, the covered ones).
+
+    Raises the first refusing failure as an ``InputError`` unless warnings are allowed;
+    covered failures never refuse (their σ is widened instead).
+    """
+    failed = [c for c in checks if not c.passed]
+    refusing = [c for c in failed if not c.covered]
+    covered = tuple(c for c in failed if c.covered)
+    enforce_checks(refusing, allow_warnings)
+    return tuple(c.message for c in refusing), covered
 
 
 def enforce_checks(checks: Iterable[Check], allow_warnings: bool) -> tuple[str, ...]:

@@ -39,10 +39,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .._io import check_input_file
+from .._io import captured_stderr, check_input_file, library_message
 from ..errors import InputError
+from ._header import check_image_header
 from .calibration import Calibration, load_calibration
-from .checks import Check, check_calibration, enforce_checks, make_check
+from .checks import Check, check_calibration, make_check, split_checks
 from .circle import CircleFit, fit_circle_hyper, paper_centre_coordinate
 from .edges import (
     EdgeCurve,
@@ -72,6 +73,7 @@ from .shots import (
     Manifest,
     Shot,
     check_shots,
+    field_of_view_mm,
     load_manifest,
     parse_manifest,
 )
@@ -96,7 +98,6 @@ __all__ = [
     "locate_part",
     "parse_manifest",
     "prepare_frame",
-    "process_edge_shot",
     "process_marker_shot",
     "read_image",
     "self_checks",
@@ -118,9 +119,12 @@ def read_image(image: Any, name: str) -> NDArray:
         if not os.path.isfile(p):
             raise InputError(f"shot {name}: no such image file {p}")
         check_input_file(p, "image")
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+        check_image_header(p, name)
+        with captured_stderr() as said:  # libpng and libtiff write their own lines
+            img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
         if img is None:
-            raise InputError(f"shot {name}: cannot read the image {p} (not a PNG or TIFF?)")
+            why = library_message(said) or "not a PNG or TIFF?"
+            raise InputError(f"shot {name}: cannot read the image {p} ({why})")
     if img.ndim == 3 and img.shape[2] in (3, 4):
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
     if img.ndim != 2:
@@ -374,8 +378,14 @@ class VisionResult:
     checks : tuple of Check
         Every self-check, passed or not.
     warnings : tuple of str
-        The failed checks' messages (only when warnings were allowed; else the first
-        failure was raised).
+        The failed checks' messages that refuse (only when warnings were allowed; else
+        the first was raised): each is a reason of a verdict.
+    covered : tuple of str
+        The failed checks the widened ``std`` covers (:mod:`.checks`): notes of a
+        verdict, not reasons.
+    field_mm : (float, float) or None
+        The camera's field on the part (width, height), mm: the calibration's image size
+        × pixel size (the default capture range of ``locate``).
     edge : str
         The rim boundary measured (``"outer"`` or ``"inner"``).
     rim_mode : str
@@ -405,6 +415,8 @@ class VisionResult:
     outline: OutlineFit | None = field(default=None, repr=False)
     checks: tuple[Check, ...] = ()
     warnings: tuple[str, ...] = ()
+    covered: tuple[str, ...] = ()
+    field_mm: tuple[float, float] | None = None
     edge: str = "outer"
     rim_mode: str = "step"
 
@@ -422,6 +434,8 @@ class VisionResult:
             "c": self.c,
             "std": list(self.std),
             "warnings": list(self.warnings),
+            "covered": list(self.covered),
+            "field_mm": None if self.field_mm is None else list(self.field_mm),
             "centre_method": self.centre_method,
             "centre_fit": {
                 "x": self.centre_fit[0],
@@ -887,31 +901,6 @@ def finish_arc(
     )
 
 
-def process_edge_shot(
-    image: NDArray,
-    shot: Shot,
-    calibration: Calibration,
-    *,
-    options: VisionOptions = VisionOptions(),
-    notes: list[str] | None = None,
-    edge: str = "outer",
-) -> EdgeShotResult:
-    """Steps 1–3 of §3.2 for one edge shot on its own (the rim kind from this shot).
-
-    Raises
-    ------
-    InputError
-        Naming the shot: no edge, an edge that does not cross the frame between the
-        borders the side implies, or a part that lies on the wrong side of the edge.
-    """
-    frame = prepare_frame(image, shot.name, options, notes=notes)
-    arc = edge_arcs(frame, shot, calibration, edge=edge, options=options)[0]
-    mode = rim_mode(
-        [arc.rim.ratio], forced=None if options.rim_mode == "auto" else options.rim_mode
-    )
-    return finish_arc(arc, calibration, mode, options=options)
-
-
 # -- step 5: markers -----------------------------------------------------------------------
 def process_marker_shot(
     image: NDArray,
@@ -1140,18 +1129,17 @@ def self_checks(
         limit_um = 1e3 * max(options.check_sigma * float(s.std[j]), lim[j])
         value_um = 1e3 * abs(float(s.coef[j]))
         label = f"shot {a.name}" + (f" ({a.side})" if a.role == "outline" else "")
-        checks.append(
-            make_check(
-                "shot agreement",
-                label,
-                value_um,
-                limit_um,
-                "µm",
-                f"its edge departs from the fitted {outline.model} ({what[j]} at the arc's ends)",
-                "the shots do not lie on one outline: a stage position, the calibration or the "
-                "lens distortion is wrong",
-            )
+        check = make_check(
+            "shot agreement",
+            label,
+            value_um,
+            limit_um,
+            "µm",
+            f"its edge departs from the fitted {outline.model} ({what[j]} at the arc's ends)",
+            "the shots do not lie on one outline: a stage position, the calibration or the "
+            "lens distortion is wrong",
         )
+        checks.append(replace(check, term=what[j]))
     if outline.loo:
         worst = max(outline.loo, key=lambda e: abs(e.offset_mm))
         others = sorted(abs(e.offset_mm) for e in outline.loo)[:-1]
@@ -1537,6 +1525,42 @@ def _centre_variances(
     return fit_std, extra
 
 
+def widening(
+    covered: Sequence[Check],
+    arcs: Sequence[EdgeShotResult],
+    outline: OutlineFit,
+    cal: Calibration,
+    markers: Sequence[MarkerShotResult],
+) -> tuple[float, float, float]:
+    """The variances (mm², mm², deg²) added to x, y, c for covered failed checks
+    (:mod:`.checks` notes): the nine-point residual as an error of every shot's position;
+    each arc's curvature as an unseen offset of that shot, carried to the centre as random
+    shot offsets are (the circle's group-level least squares)."""
+    names = {c.name for c in covered}
+    vx = vy = vc = 0.0
+    if names & {"calibration residual", "calibration distortion"}:
+        rms = float(cal.rms_residual_mm) if math.isfinite(cal.rms_residual_mm) else 0.0
+        vx += rms**2 / 2
+        vy += rms**2 / 2
+        L = float(np.hypot(*(markers[1].centre_mm - markers[0].centre_mm)))
+        if L > 0:
+            vc += math.degrees(math.sqrt(2.0) * rms / L) ** 2
+    if "shot agreement" in names:
+        c = np.array([outline.x, outline.y])
+        rows, bend = [], []
+        for a, sy in zip(arcs, outline.systematics, strict=True):
+            n = a.xy_mm - c
+            n /= np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-300)[:, None]
+            rows.append([-n[:, 0].mean(), -n[:, 1].mean(), -1.0])
+            bend.append(float(sy.coef[2]) if np.isfinite(sy.coef[2]) else 0.0)
+        G = np.array(rows)
+        if len(G) >= 3 and np.linalg.matrix_rank(G) >= 3:
+            d = np.linalg.pinv(G)[:2] * np.array(bend)  # column g: shot g's move
+            vx += float(np.sum(d[0] ** 2))
+            vy += float(np.sum(d[1] ** 2))
+    return vx, vy, vc
+
+
 def locate_part(
     manifest_or_shots: Any,
     calibration: Calibration | str | Path | None = None,
@@ -1629,7 +1653,7 @@ def locate_part(
         nominal_mm=nominal,
         diameter_tolerance_mm=tol,
     )
-    failed = enforce_checks(checks, allow_warnings)
+    failed, covered = split_checks(checks, allow_warnings)
     if outline.model == "ellipse":
         notes.append(
             f"the outline is an ellipse ({outline.diameter_mm:.4f} × {outline.minor_mm:.4f} mm): "
@@ -1646,6 +1670,15 @@ def locate_part(
                 "opposite edges sharing a range (eqs. 18-19)"
             )
     std = (math.sqrt(sx**2 + extra_var[0]), math.sqrt(sy**2 + extra_var[1]), c_std)
+    if covered:
+        wide = widening(covered, arcs, outline, cal, markers)
+        before = std
+        std = tuple(math.sqrt(s**2 + w) for s, w in zip(std, wide, strict=True))  # type: ignore[assignment]
+        notes.append(
+            f"σ widened for {len(covered)} failed self-check{'s' if len(covered) > 1 else ''} "
+            f"it covers: x {1e3 * before[0]:.3f} → {1e3 * std[0]:.3f} µm, y "
+            f"{1e3 * before[1]:.3f} → {1e3 * std[1]:.3f} µm, c {before[2]:.5f} → {std[2]:.5f}°"
+        )
     return VisionResult(
         x=float(cx),
         y=float(cy),
@@ -1671,6 +1704,8 @@ def locate_part(
         outline=outline,
         checks=tuple(checks),
         warnings=failed,
+        covered=tuple(c.message for c in covered),
+        field_mm=tuple(float(v) for v in 2.0 * field_of_view_mm(cal)),  # type: ignore[arg-type]
         edge=edge,
         rim_mode=mode,
     )

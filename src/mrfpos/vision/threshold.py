@@ -26,7 +26,6 @@ __all__ = [
     "histogram_valleys",
     "otsu_index",
     "peaks_and_valley",
-    "threshold_image",
     "triangle_index",
 ]
 
@@ -91,11 +90,6 @@ class ThresholdResult:
     valley: float | None
     histogram: Histogram
     note: str = ""
-
-    @property
-    def peak_midpoint(self) -> float | None:
-        """(s_a + s_b)/2: the level half-way between the two modes."""
-        return None if self.peaks is None else 0.5 * (self.peaks[0] + self.peaks[1])
 
 
 # -- AMPD ------------------------------------------------------------------------------
@@ -363,18 +357,6 @@ def ampd_threshold(
     a, b, c = found
     peaks = (hist.level(a), hist.level(b))
     return ThresholdResult(hist.level(c), "ampd", peaks, hist.level(c), hist)
-
-
-def threshold_image(image: ArrayLike, method: str = "ampd") -> float:
-    """Grey-level threshold of ``image`` by ``"ampd"``, ``"otsu"`` or ``"triangle"``."""
-    hist = grey_histogram(image)
-    if method == "ampd":
-        return ampd_threshold(histogram=hist).threshold
-    if method == "otsu":
-        return hist.level(otsu_index(hist.counts) + 0.5)
-    if method == "triangle":
-        return hist.level(triangle_index(hist.counts) + 0.5)
-    raise ValueError(f"unknown threshold method {method!r}")
 
 
 def histogram_valleys(

@@ -200,11 +200,6 @@ class LinuxCNCSim:
         return answer["result"]
 
     # -- operations ----------------------------------------------------------------------
-    @property
-    def machine_dir(self) -> Path:
-        """The folder LinuxCNC runs in (its copy of the configuration, logs, captures)."""
-        return self.workdir / "machine"
-
     def status(self) -> dict[str, Any]:
         return self.request("status")  # type: ignore[no-any-return]
 

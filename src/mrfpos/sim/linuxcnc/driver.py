@@ -19,6 +19,12 @@ op                  does
 ``mdi``             run MDI lines (``lines``), wait for each
 ``run``             run a program file (``path``) in auto mode; ``step`` true runs it
                     block by block and returns the position after every block
+``camera``          what the simulated camera needs, without touching the error channel
+                    (positions, in-position, velocity, the last probe result, the
+                    trigger output): for ``mrfpos sim-machine``
+``pulse``           the camera's exposure-done edge on ``camera-frame`` (``clear``:
+                    the line low first, as between a free-running camera's frames)
+``abort``           abort whatever runs (``message``: an operator error to report)
 ``stop``            shut LinuxCNC down and end the server
 =================== ==============================================================
 
@@ -122,6 +128,7 @@ class Sim:
         self.scene: dict | None = None
         self.ln = None
         self.stat = self.cmd = self.err = None
+        self.camera_hal = None
 
     # -- start and stop ---------------------------------------------------------------
     def _prepare(self) -> Path:
@@ -199,10 +206,34 @@ class Sim:
             time.sleep(0.1)
         self.cmd = linuxcnc.command()
         self.err = linuxcnc.error_channel()
+        self._camera_pins()
         self._home()
         if self.scene is not None:
             self.set_scene(self.scene)
         return time.monotonic() - t0
+
+    def _camera_pins(self) -> None:
+        """A HAL component of this process driving the camera's signals (camera-frame,
+        camera-clear: mrfpos_sim.hal), so that a frame edge costs microseconds."""
+        import hal
+
+        self.camera_hal = hal.component("mrfpos-camera")
+        for name in ("frame", "clear"):
+            self.camera_hal.newpin(name, hal.HAL_BIT, hal.HAL_OUT)
+        self.camera_hal.ready()
+        hal.connect("mrfpos-camera.frame", "camera-frame")
+        hal.connect("mrfpos-camera.clear", "camera-clear")
+
+    def camera_edge(self, clear_first: bool) -> None:
+        """The exposure-done line: (low for a few servo cycles, then) a rising edge."""
+        h = self.camera_hal
+        if clear_first:
+            h["clear"] = True
+            time.sleep(0.004)
+            h["clear"] = False
+        h["frame"] = True
+        time.sleep(0.004)  # a few servo periods: the edge is seen in the thread
+        h["frame"] = False
 
     def _log_tail(self, n: int = 8) -> str:
         try:
@@ -249,6 +280,11 @@ class Sim:
         t0 = time.monotonic()
         if self.proc is None:
             return 0.0
+        if getattr(self, "camera_hal", None) is not None:
+            # this process's own component first: LinuxCNC's shutdown cannot unload a
+            # component whose owner lives, and a HAL left behind stops the next start
+            self.camera_hal.exit()
+            self.camera_hal = None
         pid = self._display_pid()
         if pid is not None:
             os.kill(pid, signal.SIGTERM)
@@ -301,6 +337,32 @@ class Sim:
             "motion_line": s.motion_line,
             "milltask_alive": self._milltask_alive(),
         }
+
+    def camera(self) -> dict:
+        """The state the sim's camera watches (one poll, the error channel untouched: a
+        client on linuxcncrsh reads the controller's errors, and a message read here would
+        be lost to it)."""
+        s = self.stat
+        s.poll()
+        return {
+            "position": list(s.position[:6]),
+            "actual_position": list(s.actual_position[:6]),
+            "inpos": bool(s.inpos),
+            "current_vel": float(s.current_vel),
+            "probed_position": list(s.probed_position[:3]),
+            "probe_tripped": bool(s.probe_tripped),
+            "trigger": bool(s.dout[0]),
+            "ready_line": bool(s.din[0]),
+            "task_mode": s.task_mode,
+            "interp_state": s.interp_state,
+            "g5x_index": s.g5x_index,
+        }
+
+    def abort(self, message: str = "") -> None:
+        """Abort the running program (any client's), with an operator error."""
+        if message:
+            self.cmd.error_msg(message)
+        self.cmd.abort()  # not waited for: the task answers the client that runs the program
 
     def _describe(self) -> str:
         """The controller's state in one line, for a program that stalled or timed out."""
@@ -554,6 +616,14 @@ def serve(argv: list[str]) -> int:
                 res = sim.run(
                     req["path"], step=bool(req.get("step")), timeout=float(req.get("timeout", 600))
                 )
+            elif op == "camera":
+                res = sim.camera()
+            elif op == "pulse":
+                sim.camera_edge(bool(req.get("clear")))
+                res = {}
+            elif op == "abort":
+                sim.abort(str(req.get("message", "")))
+                res = {}
             elif op == "stop":
                 answer({"ok": True, "result": {"stop_s": sim.stop()}})
                 return 0

@@ -19,6 +19,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._limits import COUNTS
 from ..errors import InputError
 from .pose import DOF_NAMES, _rows_times, apply_pose_inverse, pose_matrix
 from .surfaces import Surface
@@ -48,9 +49,14 @@ def aperture_grid(diameter_mm: float, spacing_mm: float) -> Array:
     """
     if not np.isfinite(spacing_mm) or spacing_mm <= 0:
         raise InputError(f"grid: spacing must be positive, got {spacing_mm}")
-    half = int(np.floor(0.5 * diameter_mm / spacing_mm + 1e-9))
-    if half > 20000:
-        raise InputError(f"grid: spacing {spacing_mm:g} mm gives more than 40001 points a side")
+    half = 0.5 * float(diameter_mm) / float(spacing_mm)
+    top = COUNTS["normal_error_points"].high
+    if not (2 * half + 1) ** 2 <= top:  # also refuses an overflow to inf
+        raise InputError(
+            f"grid: spacing {spacing_mm:g} mm over {diameter_mm:g} mm gives more than the "
+            f"{top} points a normal-error grid may hold"
+        )
+    half = int(np.floor(half + 1e-9))
     return np.arange(-half, half + 1) * spacing_mm
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from mrfpos.errors import InputError
-from mrfpos.machine.job import load_job
+from mrfpos.workflow.job import load_job
 
 FILES = ["probe.csv", "shots.json", "cal.json", "map.datx", "spot.npz", "dwell.npz"]
 
@@ -249,3 +249,32 @@ def test_unreadable_file(jobdir):
 def test_missing_job_file(tmp_path):
     with pytest.raises(InputError, match="no such job file"):
         load_job(tmp_path / "none.toml")
+
+
+def _with_process(jobdir: Path, value: str) -> Path:
+    job = jobdir / "job.toml"
+    job.write_text(GOOD.replace("spacing = 0.5", f"spacing = 0.5\nprocess = {value!r}"))
+    return job
+
+
+def test_the_process_model_is_a_file_inside_the_job_folder_checked_on_load(
+    jobdir, tmp_path, monkeypatch
+):
+    # issue 20: "/etc/passwd" was read without --allow-outside, and only after localization
+    with pytest.raises(InputError, match=r"polishing.process: /etc/passwd leaves the folder"):
+        load_job(_with_process(jobdir, "/etc/passwd"))
+    with pytest.raises(InputError, match=r"polishing.process: .*passwd"):
+        load_job(_with_process(jobdir, "/etc/passwd"), allow_outside=True)
+    with pytest.raises(InputError, match=r"polishing.process: .*rate_drift"):
+        load_job(_with_process(jobdir, "default:rate_drift=abc"))
+    with pytest.raises(InputError, match=r"polishing.process: data/gone.toml: no such file"):
+        load_job(_with_process(jobdir, "data/gone.toml"))
+    # a model file beside the job: found from the job's folder, not the current one
+    (jobdir / "data" / "proc.toml").write_text("[process]\nrate_drift = 0.02\n")
+    monkeypatch.chdir(tmp_path.parent)
+    job = load_job(_with_process(jobdir, "data/proc.toml"))
+    assert Path(job.polishing.process) == jobdir / "data" / "proc.toml"
+    assert jobdir / "data" / "proc.toml" in job.inputs()
+    assert load_job(_with_process(jobdir, "default:rate_drift=0.03")).polishing.process == (
+        "default:rate_drift=0.03"
+    )

@@ -20,20 +20,21 @@ from scipy.stats import chi2
 
 from mrfpos.errors import InputError
 from mrfpos.geometry.pose import apply_pose_inverse, pose_matrix, residual_error
+from mrfpos.geometry.workpiece import workpiece_digest
 from mrfpos.machine.gcode import read_gcode
-from mrfpos.machine.job import load_job
 from mrfpos.machine.offsets import CONTROLS
 from mrfpos.machine.program import cell_boundaries, plan_program
-from mrfpos.machine.run import (
+from mrfpos.polishing.dwell import load_dwell_npz
+from mrfpos.probe.noise import PAPER_TOLERANCE
+from mrfpos.probe.records import read_located
+from mrfpos.sim.virtual_job import virtual_job_text
+from mrfpos.workflow.job import load_job
+from mrfpos.workflow.run import (
     prepare_job,
     raised_outside_dwell_area,
     run_job,
     write_job_files,
 )
-from mrfpos.polishing.dwell import load_dwell_npz
-from mrfpos.probe.io import load_pose_json
-from mrfpos.probe.noise import PAPER_TOLERANCE
-from mrfpos.sim.virtual_job import virtual_job_text
 from tests._jobdata import build_job
 
 
@@ -70,7 +71,7 @@ def test_located_pose_is_within_tolerance_of_the_hidden_pose(result, jobdata):
             v["two_sigma"] <= v["limit"]
         ), d
     # the camera drove the localization: x, y, c come from it
-    assert result.vision is not None and result.vision_prior["std_from"] == "vision"
+    assert result.vision is not None and result.vision_prior.std_from == "vision"
     assert abs(result.vision.c - jobdata.true_pose[5]) < PAPER_TOLERANCE[5]
 
 
@@ -175,9 +176,12 @@ def test_machine_files_are_written_and_read_back(result, written):
     assert "G10 L2 P1" in files["offset_fanuc"].read_text()
     assert "$P_UIFR[1]" in files["offset_siemens"].read_text()
     # located.json and dwell.npz reproduce the program through `mrfpos program`'s readers
-    g, std, cov = load_pose_json(files["located"])
+    loc = read_located(files["located"])
+    assert loc.workpiece_digest == workpiece_digest(result.job.workpiece)
     dwell = load_dwell_npz(files["dwell"])
-    again = plan_program(dwell, result.job.workpiece, g, std=std, covariance=cov)
+    again = plan_program(
+        dwell, result.job.workpiece, loc.pose, std=loc.std, covariance=loc.covariance
+    )
     np.testing.assert_array_equal(again.xyz_mm, result.program.xyz_mm)
     assert json.loads(files["vision"].read_text())["x"] == result.vision.x
     assert not [p for p in folder.iterdir() if p.name.startswith(".")]  # no temp files
@@ -382,3 +386,47 @@ def test_a_dwell_map_from_elsewhere_gives_a_program_without_prediction(copy, res
     np.testing.assert_allclose(r.localization.pose, result.localization.pose, atol=1e-12)
     np.testing.assert_allclose(r.program.xyz_mm, result.program.xyz_mm, atol=1e-12)
     assert r.summary()["polishing"] is None
+
+
+# -- a job that names the controller's log and a stylus calibration ------------------------
+def test_the_job_reads_the_log_with_the_stylus_radius(jobdata):
+    from mrfpos.machine.probe_log import read_probe_log
+    from mrfpos.machine.probe_program import plan_measurement, write_measuring_program
+    from mrfpos.machine.stylus import plan_qualification, qualify, write_stylus
+    from tests._probelog import synth_log, true_triggers
+
+    d = jobdata.folder
+    pretravel = 3e-4
+    # the stylus qualified on a reference sphere: every touch 0.3 µm further on
+    sq = plan_qualification([150.0, 20.0, 5.0], 25.0, tip_radius_mm=1.0, log="s.log")
+    (d / "s.log").write_text(synth_log(sq, sq.centres + pretravel * sq.approach))
+    write_stylus(d / "stylus.json", qualify(read_probe_log(d / "s.log", sq), sq))
+    # the part measured by its measuring program, with that stylus
+    g = jobdata.true_pose
+    nominal = g + np.array([0.02, -0.01, 0.0, 0.0, 0.0, 0.1])  # the fixture, 20 µm off
+    plan = plan_measurement(jobdata.workpiece, nominal, log="m.log")
+    write_measuring_program(d / "m.ngc", plan)
+    truth = true_triggers(plan, jobdata.workpiece, g, pretravel_mm=pretravel)
+    (d / "m.log").write_text(synth_log(plan, truth))
+    text = jobdata.job_file.read_text()
+    text = text.replace('points = "data/probe.csv"', 'log = "m.log"\nplan = "m.plan.json"')
+    text = text.replace("tip_radius = 1.0", 'stylus = "stylus.json"')
+    text = text.split("[polishing]")[0]  # localization only: fast
+    job_file = d / "log-job.toml"
+    job_file.write_text(text)
+    job = load_job(job_file)
+    assert job.probe.points is None and job.probe.log == d / "m.log"
+    inputs = prepare_job(job)
+    assert inputs.tip_radius_mm == pytest.approx(1.0 - pretravel, abs=2e-6)
+    assert "stylus" in inputs.tip_radius_source and inputs.probe.plan_id == plan.plan_id
+    loc = run_job(job, inputs=inputs).localization
+    # with the effective radius, z is not off by the pre-travel
+    assert abs(loc.pose[2] - g[2]) < 3 * loc.std[2] + 2e-5
+    # a log and points at once, or a log without its plan: one line each
+    for old, new, match in (
+        ('plan = "m.plan.json"', 'plan = "m.plan.json"\npoints = "data/probe.csv"', "one of them"),
+        ('plan = "m.plan.json"', "", "give both"),
+    ):
+        job_file.write_text(text.replace(old, new))
+        with pytest.raises(InputError, match=match):
+            load_job(job_file)

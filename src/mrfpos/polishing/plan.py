@@ -1,49 +1,33 @@
-"""Polishing with positioning errors (paper §2.2–2.3, eqs. 1, 3–7).
+"""The dwell plan (paper §2.2): planned in the workpiece frame for the nominal pose.
 
-The dwell map is planned in the workpiece frame for the nominal pose
-(:func:`plan_polishing`). On the machine the part sits at G(g) instead, while the
-program still drives the tool through the nominal points p. Then (:func:`simulate`):
-
-- **normal**: the indentation depth at dwell point p is the nominal depth plus the
-  normal contour error there (``geometry.normal_error.normal_error_at``; + is
-  deeper), so the removal function varies across the part;
-- **tangential**: the tool at machine point p touches the part at T⁻¹p, so the
-  removal the part receives at its own point q is the machine-frame removal at
-  T·q (the spot's flow direction is fixed on the machine: under a C error it turns
-  relative to the part, paper eq. 5).
-
-The depth-varying removal is a sum of a few FFT convolutions (:func:`removal_map`):
-the depth field is split by hat-function weights over depth levels, and
-``H = Σ_k R(d_k) ⊛ (w_k · T)``, exact when R is linear in depth between the
-levels (measured spots) and a close approximation of the parametric models for
-level steps of a few µm. The machine-frame removal is carried to the part by
-cubic-spline interpolation (smooth: the removal is already spot-filtered).
+:func:`plan_polishing` resamples the initial map onto the simulation grid, bounds the
+dwell (explicit limits, the machine's feed limits) and solves for it
+(:mod:`mrfpos.polishing.dwell`); :func:`replan` solves again for another target on the
+same grid (a measured map), warm-started. :func:`actual_removal` is the removal the
+plan gives a part at G(g) (:mod:`mrfpos.polishing.pose_removal`), and
+:func:`plan_options_for` gives the planner the feed limit of a process model's machine.
 
 Relative convergence (eq. 7): η = RMS_ideal / RMS_actual, both the residual
-inside the clear aperture after removing the piston.
+inside the clear aperture after removing the piston (:func:`residual_stats`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import ndimage
 
 from .._arrays import bounding_box
 from ..errors import InputError
-from ..geometry.normal_error import normal_error_at
-from ..geometry.pose import pose_matrix
 from ..geometry.surfaces import Surface
 from ..geometry.workpiece import Workpiece, load_workpiece, parse_workpiece
 from ..surface.map import SurfaceMap
-from ..surface.resample import resample_to
-from ._grid import Convolver, SimGrid, extend_nearest
+from ..surface.resampling import resample_to
+from ._grid import SimGrid
 from .dwell import (
     DEFAULT_METHOD,
     ITERATIVE_METHODS,
@@ -55,83 +39,25 @@ from .dwell import (
     dwell_bounds,
     solve_dwell,
 )
-from .removal import RemovalFunction, TransformedRemoval, default_removal, depth_weights
+from .pose_removal import LEVEL_STEP_MM, KernelSpectra, removal_at_pose
+from .process import ProcessModel
+from .removal import RemovalFunction, default_removal
 
 __all__ = [
-    "C_MODES",
-    "KernelSpectra",
     "PolishingPlan",
-    "SimulationResult",
     "actual_removal",
+    "plan_options_for",
     "plan_polishing",
-    "removal_at_pose",
-    "removal_map",
     "replan",
     "residual_stats",
-    "simulate",
 ]
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
 ToolAxis = Literal["normal", "z"]
 
-#: Default step between depth levels of a parametric removal function, mm.
-LEVEL_STEP_MM = 0.005
 #: Smallest valid map extent in dwell spacings.
 _MIN_POINTS_ACROSS = 8
-
-
-class KernelSpectra:
-    """Spectra of a removal function's kernels at depth levels, computed once each.
-
-    Keyed by (level, kernel shape, FFT shape); the oldest are dropped beyond
-    ``max_bytes``. The kernels themselves are kept by level on their own shape
-    (:meth:`RemovalFunction.kernel_shape` holds the spot's whole support, so a larger
-    window only adds zeros): the cases of a sweep differ in their deepest level, hence
-    in the convolution's kernel window, and sampling a spot costs far more than an
-    FFT. The cache is not pickled (workers fill their own).
-    """
-
-    def __init__(self, removal: RemovalFunction, dx_mm: float, *, max_bytes: float = 256e6):
-        self.removal = removal
-        self.dx_mm = float(dx_mm)
-        self.max_bytes = float(max_bytes)
-        self._cache: OrderedDict[tuple[Any, ...], NDArray[np.complex128]] = OrderedDict()
-        self._kernels: dict[float, Array] = {}
-
-    def kernel(self, level_mm: float, shape: tuple[int, int]) -> Array:
-        """The kernel at ``level_mm`` in a window of ``shape`` (sampled once per level)."""
-        key = round(float(level_mm), 12)
-        k = self._kernels.get(key)
-        if k is None:
-            k = self.removal.kernel(float(level_mm), self.dx_mm)
-            if len(self._kernels) >= 256:
-                self._kernels.clear()
-            self._kernels[key] = k
-        if k.shape[0] > shape[0] or k.shape[1] > shape[1]:
-            return self.removal.kernel(float(level_mm), self.dx_mm, shape=shape)
-        return k
-
-    def get(self, level_mm: float, conv: Convolver) -> NDArray[np.complex128]:
-        """The spectrum of the kernel at ``level_mm`` on ``conv``'s padded grid."""
-        key = (round(float(level_mm), 12), conv.kernel_shape, conv.fshape)
-        spec = self._cache.get(key)
-        if spec is None:
-            spec = conv.spectrum(self.kernel(float(level_mm), conv.kernel_shape))
-            self._cache[key] = spec
-            while len(self._cache) > 1 and sum(v.nbytes for v in self._cache.values()) > (
-                self.max_bytes
-            ):
-                self._cache.popitem(last=False)
-        else:
-            self._cache.move_to_end(key)
-        return spec
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {"removal": self.removal, "dx_mm": self.dx_mm, "max_bytes": self.max_bytes}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["removal"], state["dx_mm"], max_bytes=state["max_bytes"])  # type: ignore[misc]
 
 
 @dataclass(frozen=True, eq=False)
@@ -651,223 +577,6 @@ def replan(
     )
 
 
-# -- depth-varying removal -------------------------------------------------------------
-
-
-def removal_map(
-    dwell_s: Array,
-    depth_mm: Array | float,
-    removal: RemovalFunction,
-    grid: SimGrid,
-    *,
-    level_step_mm: float = LEVEL_STEP_MM,
-    nominal: tuple[float, Convolver, NDArray[np.complex128]] | None = None,
-    spectra: KernelSpectra | None = None,
-    shift_mm: tuple[float, float] | None = None,
-) -> Array:
-    """Removal (nm) on the simulation grid of dwell times with a depth per point.
-
-    Parameters
-    ----------
-    dwell_s : (M, M) ndarray
-        Dwell at the dwell points of ``grid``, s.
-    depth_mm : (M, M) ndarray or float
-        Indentation depth at each dwell point, mm.
-    removal : RemovalFunction
-    grid : SimGrid
-    level_step_mm : float
-        Depth-level step for parametric removal functions, mm.
-    nominal : (depth, Convolver, spectrum), optional
-        A cached kernel spectrum; used when every active point sits at that depth.
-    spectra : KernelSpectra, optional
-        A cache of the level kernels' spectra (of this ``removal`` on this pixel).
-    shift_mm : (float, float), optional
-        Return the removal at q + shift instead of at q (x, y in mm): the removal a part
-        displaced by the shift receives, by a phase ramp on the spectrum (band-limited
-        interpolation; exact for whole pixels).
-
-    Returns
-    -------
-    (N, N) ndarray
-        ``Σ_k R(d_k) ⊛ U(w_k · t)`` with hat weights ``w_k`` of the depths over
-        the levels ``d_k`` (:func:`~mrfpos.polishing.removal.depth_weights`).
-    """
-    t = np.asarray(dwell_s, dtype=float)
-    d = np.broadcast_to(np.asarray(depth_mm, dtype=float), t.shape)
-    active = t > 0
-    if not active.any():
-        return np.zeros(grid.shape)
-    da = d[active]
-    removal.check_depths(da)
-    dmin, dmax = float(da.min()), float(da.max())
-    shifted = shift_mm is not None and any(v != 0 for v in shift_mm)
-    if nominal is not None and abs(dmin - nominal[0]) <= 1e-12 and abs(dmax - nominal[0]) <= 1e-12:
-        _, conv, kspec = nominal
-        spec = conv.forward(grid.upsample(t)) * kspec
-    else:
-        if spectra is None or spectra.removal is not removal or spectra.dx_mm != grid.dx_mm:
-            spectra = KernelSpectra(removal, grid.dx_mm)
-        levels = removal.levels(dmin, dmax, step_mm=level_step_mm)
-        conv = Convolver(grid.shape, removal.kernel_shape(float(levels[-1]), grid.dx_mm))
-        w = depth_weights(np.where(active, d, levels[0]), levels)
-        spec = None
-        for k, level in enumerate(levels):
-            wt = t if levels.size == 1 else w[k] * t
-            if not np.any(wt):
-                continue
-            term = conv.forward(grid.upsample(wt)) * spectra.get(float(level), conv)
-            spec = term if spec is None else spec + term
-    if not shifted:
-        return conv.inverse(spec)  # type: ignore[arg-type]
-    sx, sy = shift_mm[0] / grid.dx_mm, shift_mm[1] / grid.dx_mm  # type: ignore[index]
-    if abs(sy) < conv.center[0] and abs(sx) < conv.center[1]:  # no wrap-around
-        return conv.inverse(spec * _shift_ramp(conv.fshape, sx, sy))  # type: ignore[operator]
-    H = conv.inverse(spec)  # type: ignore[arg-type]
-    return ndimage.shift(H, (-sy, -sx), order=3, mode="constant", cval=0.0)
-
-
-def _shift_ramp(fshape: tuple[int, int], sx: float, sy: float) -> NDArray[np.complex128]:
-    """exp(2πi k·s) on an rfft2 grid: the field at p + s (s in pixels) from its spectrum."""
-    ky = np.fft.fftfreq(fshape[0])
-    kx = np.fft.rfftfreq(fshape[1])
-    return np.exp(2j * np.pi * (ky[:, None] * sy + kx[None, :] * sx))
-
-
-def _to_workpiece_frame(
-    H_machine: Array, grid: SimGrid, surface: Surface, g: Array, where: Mask | None = None
-) -> Array:
-    """Removal received at each workpiece point q: the machine-frame removal at T·q
-    (only at the points ``where`` is true, zero elsewhere, when it is given)."""
-    T = pose_matrix(g)
-    X, Y = grid.grid()
-    if where is not None:
-        X, Y = X[where], Y[where]
-    Z = surface.sag(X, Y)
-    Z = np.where(np.isfinite(Z), Z, 0.0)
-    px = T[0, 0] * X + T[0, 1] * Y + T[0, 2] * Z + T[0, 3]
-    py = T[1, 0] * X + T[1, 1] * Y + T[1, 2] * Z + T[1, 3]
-    x0 = grid.x_mm[0]
-    coords = [(py - x0) / grid.dx_mm, (px - x0) / grid.dx_mm]
-    H = ndimage.map_coordinates(H_machine, coords, order=3, mode="grid-constant", cval=0.0)
-    if where is None:
-        return H
-    out = np.zeros(grid.shape)
-    out[where] = H
-    return out
-
-
-#: How a C error acts: "part" turns the part about its origin (path and spot turn
-#: relative to it); "spot" turns only the spot about each dwell point (paper eq. 5).
-C_MODES = ("part", "spot")
-
-
-def removal_at_pose(
-    dwell_s: Array,
-    removal: RemovalFunction,
-    grid: SimGrid,
-    surface: Surface,
-    g_error: ArrayLike,
-    *,
-    depth_mm: float,
-    tool_axis: str = "normal",
-    level_step_mm: float = LEVEL_STEP_MM,
-    normal_offset_mm: float = 0.0,
-    c_mode: str = "part",
-    spectra: KernelSpectra | None = None,
-    nominal: tuple[float, Convolver, NDArray[np.complex128]] | None = None,
-    where: Mask | None = None,
-) -> tuple[Array, Array]:
-    """Removal a part at G(g_error) receives from a dwell map, and the depth per point.
-
-    Parameters
-    ----------
-    dwell_s : (M, M) ndarray
-        The dwell the machine executes at the nominal dwell points, s.
-    removal : RemovalFunction
-        The spot the machine polishes with.
-    grid : SimGrid
-    surface : Surface
-        The part's surface (workpiece frame).
-    g_error : (6,) array_like
-        Positioning error [x, y, z, a, b, c] (mm, deg).
-    depth_mm : float
-        Nominal indentation depth, mm.
-    tool_axis : {"normal", "z"}
-    level_step_mm : float
-    normal_offset_mm : float
-        An extra uniform depth error, mm (+ deeper).
-    c_mode : {"part", "spot"}
-        See :data:`C_MODES`.
-    spectra, nominal
-        Caches of kernel spectra (:func:`removal_map`).
-    where : (N, N) bool ndarray, optional
-        The grid points the removal is wanted at (e.g. the clear aperture, for the
-        residual's statistics): a turned part is interpolated there only, zero elsewhere.
-
-    Returns
-    -------
-    removal_nm : (N, N) ndarray
-        Removal on the simulation grid in the workpiece frame, nm.
-    depth_mm : (M, M) ndarray
-        Indentation depth at each dwell point, mm (NaN where the dwell is 0).
-    """
-    g = np.asarray(g_error, dtype=float)
-    pose_matrix(g)  # validates
-    if c_mode not in C_MODES:
-        raise InputError(f"c_mode: expected 'part' or 'spot', got {c_mode!r}")
-    if not np.isfinite(normal_offset_mm):
-        raise InputError(f"normal offset: must be finite, got {normal_offset_mm}")
-    if c_mode == "spot" and g[5] != 0:
-        # The part's frame sees the spot turned by −c; the path stays where it was.
-        removal = TransformedRemoval(removal, rotation_deg=-float(g[5]))
-        spectra = nominal = None
-        g = g.copy()
-        g[5] = 0.0
-    t = np.asarray(dwell_s, dtype=float)
-    active = t > 0
-    depth = np.full(t.shape, float(depth_mm) + float(normal_offset_mm))
-    moved = bool(np.any(g != 0))
-    # A plane moved only in x, y and c keeps its height: no normal error (exactly).
-    if moved and not (surface.kind == "plane" and not np.any(g[2:5])):
-        Xd, Yd = grid.dwell_grid()
-        n = normal_error_at(
-            surface,
-            g,
-            Xd[active],
-            Yd[active],
-            tool_axis=tool_axis,  # type: ignore[arg-type]
-        )
-        if not np.all(np.isfinite(n)):
-            if not np.any(np.isfinite(n)):
-                raise InputError(f"pose {g.tolist()}: the tool axis misses the displaced surface")
-            full = np.full(t.shape, np.nan)
-            full[active] = n
-            full = extend_nearest(np.nan_to_num(full), np.isfinite(full))
-            n = full[active]
-        depth[active] += n
-    if np.any(depth[active] <= 0):
-        raise InputError(
-            f"pose {g.tolist()} with normal offset {normal_offset_mm:g} mm: the indentation "
-            f"depth falls to {depth[active].min():.4g} mm (the tool leaves the part)"
-        )
-    # A pure translation carries the removal to the part as a shift, applied exactly
-    # in the Fourier domain of the convolution; a turn needs the interpolation.
-    turned = bool(np.any(g[3:] != 0))
-    H = removal_map(
-        t,
-        depth,
-        removal,
-        grid,
-        level_step_mm=level_step_mm,
-        nominal=nominal,
-        spectra=spectra,
-        shift_mm=None if turned else (float(g[0]), float(g[1])),
-    )
-    if turned:
-        H = _to_workpiece_frame(H, grid, surface, g, where)
-    return H, np.where(active, depth, np.nan)
-
-
 def actual_removal(
     plan: PolishingPlan,
     g_error: ArrayLike,
@@ -886,7 +595,7 @@ def actual_removal(
         An extra uniform depth error, mm (+ deeper): the paper's "normal error"
         sweep of a flat (§2.3, Fig. 6).
     c_mode : {"part", "spot"}
-        How a C error acts (:data:`C_MODES`).
+        How a C error acts (:data:`~.pose_removal.C_MODES`).
 
     Returns
     -------
@@ -911,187 +620,13 @@ def actual_removal(
     )
 
 
-@dataclass(frozen=True, eq=False)
-class SimulationResult:
-    """Polishing of one part with a positioning error, against the ideal.
+def plan_options_for(model: ProcessModel, options: Mapping[str, Any]) -> dict[str, Any]:
+    """Plan options with the process model's machine feed limit, unless one is given.
 
-    Attributes
-    ----------
-    pose : (6,) ndarray
-        Positioning error [x, y, z, a, b, c], mm and deg.
-    normal_offset_mm : float
-        Extra uniform depth error, mm.
-    rms_before_nm, pv_before_nm : float
-        Initial error in the clear aperture, nm.
-    rms_ideal_nm, pv_ideal_nm : float
-        Residual at the nominal pose, nm (with the process model: the same process
-        realisation without the positioning error).
-    rms_after_nm, pv_after_nm : float
-        Residual with the positioning error, nm.
-    eta : float
-        Relative convergence η = RMS_ideal / RMS_after (eq. 7), a fraction.
-    rms_ratio, pv_ratio : float
-        Convergence ratios before / after (Tables 8–9).
-    ideal_rms_ratio, ideal_pv_ratio : float
-        The same at the nominal pose.
-    depth_range_mm : (float, float)
-        Smallest and largest indentation depth over the dwell points, mm.
-    initial, ideal_residual, residual, removal : SurfaceMap
-        Maps on the simulation grid, nm (residuals NaN outside the clear aperture;
-        with the process model, as the final measurement shows them).
-    dwell : DwellMap
-    depth_mm : (M, M) ndarray
-        Depth per dwell point, mm (NaN where the dwell is 0).
-    clear_aperture_mm : float
-    workpiece : str
-    process : str
-        The process model ("none": positioning is the only error).
-    trial : int
-        The process realisation (0 without a process model).
-    c_mode : str
-        How a C error acted ("part" or "spot").
+    The planner knows the machine's largest feed (it is not an error: a dwell below
+    ``spacing / v_max`` cannot be run), so a plan for a modelled machine honours it.
     """
-
-    pose: Array
-    normal_offset_mm: float
-    rms_before_nm: float
-    pv_before_nm: float
-    rms_ideal_nm: float
-    pv_ideal_nm: float
-    rms_after_nm: float
-    pv_after_nm: float
-    eta: float
-    rms_ratio: float
-    pv_ratio: float
-    ideal_rms_ratio: float
-    ideal_pv_ratio: float
-    depth_range_mm: tuple[float, float]
-    initial: SurfaceMap
-    ideal_residual: SurfaceMap
-    residual: SurfaceMap
-    removal: SurfaceMap
-    dwell: DwellMap
-    depth_mm: Array
-    clear_aperture_mm: float
-    workpiece: str
-    process: str = "none"
-    trial: int = 0
-    c_mode: str = "part"
-
-    def summary(self) -> dict[str, Any]:
-        """The scalar results as a JSON-ready dictionary."""
-        return {
-            "workpiece": self.workpiece,
-            "pose_error": [float(v) for v in self.pose],
-            "normal_offset_mm": self.normal_offset_mm,
-            "clear_aperture_mm": self.clear_aperture_mm,
-            "before": {"rms_nm": self.rms_before_nm, "pv_nm": self.pv_before_nm},
-            "ideal": {
-                "rms_nm": self.rms_ideal_nm,
-                "pv_nm": self.pv_ideal_nm,
-                "rms_ratio": self.ideal_rms_ratio,
-                "pv_ratio": self.ideal_pv_ratio,
-            },
-            "actual": {
-                "rms_nm": self.rms_after_nm,
-                "pv_nm": self.pv_after_nm,
-                "rms_ratio": self.rms_ratio,
-                "pv_ratio": self.pv_ratio,
-            },
-            "eta": self.eta,
-            "depth_range_mm": list(self.depth_range_mm),
-            "total_dwell_s": self.dwell.total_s,
-            "process": self.process,
-            "trial": self.trial,
-            "c_mode": self.c_mode,
-        }
-
-    def __str__(self) -> str:
-        return (
-            f"{self.workpiece}: RMS {self.rms_before_nm:.3g} → {self.rms_after_nm:.3g} nm "
-            f"(ideal {self.rms_ideal_nm:.3g} nm), PV {self.pv_before_nm:.3g} → "
-            f"{self.pv_after_nm:.3g} nm, η = {100 * self.eta:.1f} %"
-        )
-
-
-def ratio(a: float, b: float, *, zero: float = float("inf")) -> float:
-    """a / b, or ``zero`` when b is 0 (a residual of exactly 0)."""
-    return a / b if b > 0 else zero
-
-
-def _case_stats(
-    plan: PolishingPlan, g: Array, normal_offset_mm: float, c_mode: str = "part"
-) -> tuple[float, float]:
-    """(RMS, PV) after polishing with a positioning error (for sweeps)."""
-    H, _ = actual_removal(plan, g, normal_offset_mm=normal_offset_mm, c_mode=c_mode)
-    return residual_stats(plan.initial_nm - H, plan.objective)
-
-
-def simulate(
-    surface_map: SurfaceMap | PolishingPlan,
-    removal: RemovalFunction | None = None,
-    g_error: ArrayLike = (0, 0, 0, 0, 0, 0),
-    *,
-    workpiece: Workpiece | str | None = None,
-    clear_aperture: float = 0.95,
-    normal_offset_mm: float = 0.0,
-    c_mode: str = "part",
-    process: Any = None,
-    trial: int = 0,
-    **plan_options: Any,
-) -> SimulationResult:
-    """Simulate polishing a part that sits at G(g_error) with a dwell planned for G(0).
-
-    Parameters
-    ----------
-    surface_map : SurfaceMap or PolishingPlan
-        Initial surface error (a plan is reused as is, and ``removal``,
-        ``workpiece``, ``clear_aperture`` and ``plan_options`` are then ignored).
-    removal : RemovalFunction, optional
-        Default: the default MRF spot at 0.25 mm.
-    g_error : (6,) array_like
-        Positioning error [x, y, z, a, b, c], mm and deg.
-    workpiece : Workpiece or str, optional
-        Default: a flat as large as the map.
-    clear_aperture : float
-        Fraction of the aperture diameter evaluated (paper: 0.95).
-    normal_offset_mm : float
-        Extra uniform depth error, mm (+ deeper).
-    c_mode : {"part", "spot"}
-        How a C error acts (:data:`C_MODES`; "spot" is the paper's eq. 5).
-    process : ProcessModel, optional
-        The process errors besides position (:mod:`mrfpos.polishing.process`); None
-        (the default) or ``ProcessModel.none()``: positioning is the only error.
-    trial : int
-        Which realisation of the process model (seeded by the model's seed).
-    **plan_options
-        Passed to :func:`plan_polishing` (``spacing_mm``, ``depth_mm``,
-        ``max_feed_mm_min``, ``method``, ...).
-
-    Returns
-    -------
-    SimulationResult
-
-    Examples
-    --------
-    >>> from mrfpos.polishing import default_surface_map, simulate
-    >>> r = simulate(default_surface_map(pixel_mm=1.0), None, [0.4, 0, 0, 0, 0, 0],
-    ...              workpiece="flat", spacing_mm=1.0)
-    >>> 0 < r.eta < 1
-    True
-    """
-    if isinstance(surface_map, PolishingPlan):
-        plan = surface_map
-    else:
-        plan = plan_polishing(
-            surface_map,
-            removal,
-            workpiece=workpiece,
-            clear_aperture=clear_aperture,
-            **plan_options,
-        )
-    from .process import realize
-
-    return realize(process, plan, trial).simulate(
-        g_error, normal_offset_mm=normal_offset_mm, c_mode=c_mode
-    )
+    out = dict(options)
+    if model.max_feed_mm_min is not None and out.get("max_feed_mm_min") is None:
+        out["max_feed_mm_min"] = model.max_feed_mm_min
+    return out

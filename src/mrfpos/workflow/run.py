@@ -5,22 +5,25 @@ virtual machine, and without ground truth:
 
 1. every named file is read and checked first (:func:`prepare_job`): the calibration
    (a JSON of ``mrfpos calibrate`` or a nine-point CSV, fitted here for the shots'
-   frame size), the shots manifest and each of its images, the probe CSV, the measured
-   surface map, the removal function, a dwell map. A problem is one
+   frame size), the shots manifest and each of its images, the probe CSV (with the
+   sidecar ``probe-read`` wrote) or the controller's log read against its plan, the stylus
+   calibration, the measured surface map, the removal function, a dwell map. A problem is one
    :class:`~mrfpos.errors.InputError` line naming the job file, the key and the file;
 2. vision (§3.2): centre and C of the part from its six shots;
-3. localization (§3.4), the job's method (joint by default), tip radius and noise;
+3. localization (§3.4), the job's method (joint by default), tip radius (the job's, the
+   stylus's effective one, the sidecar's, the workpiece file's) and noise;
 4. with a surface map: the dwell map on the located part
-   (:func:`~mrfpos.polishing.simulate.plan_polishing`, in the workpiece frame, with
+   (:func:`~mrfpos.polishing.plan.plan_polishing`, in the workpiece frame, with
    the machine's feed limit as a minimum dwell), the predicted residual
    (``simulate(plan, g_error=0)``) and the predicted η at the located uncertainty
    (:func:`predict_at_uncertainty`);
 5. the corrected program (:func:`~mrfpos.machine.program.plan_program`) and the
    located pose as a work offset for every control the job names.
 
+Each step is one of :mod:`mrfpos.workflow.steps`, as the CLI commands take them.
 :func:`run_job` computes and writes nothing; :func:`write_job_files` writes the
 machine files (program, offsets, localization and vision JSON, dwell map), each
-atomically, and :func:`mrfpos.report.run.write_job_outputs` adds the figures, the HTML
+atomically, and :func:`mrfpos.workflow.outputs.write_job_outputs` adds the figures, the HTML
 page and ``summary.json``. A run that fails writes nothing.
 
 The predicted η at the located uncertainty
@@ -69,6 +72,8 @@ from .._io import atomic_path, to_jsonable, write_json_atomic, write_text_atomic
 from .._version import __version__
 from ..errors import InputError
 from ..geometry.pose import DOF_NAMES
+from ..machine.program import Program
+from ..polishing import PolishingPlan, SimulationResult, plan_polishing
 from ..polishing.dwell import DwellMap, load_dwell_npz
 from ..polishing.predict import (
     UncertaintyPrediction,
@@ -78,19 +83,25 @@ from ..polishing.predict import (
 )
 from ..polishing.process import ProcessModel, load_process
 from ..polishing.removal import RemovalFunction, load_removal
-from ..polishing.simulate import PolishingPlan, SimulationResult, plan_polishing
 from ..probe.compensation import check_tip_radius
-from ..probe.io import read_probe_csv
 from ..probe.limits import ToleranceLimits, Verdict, judge, load_tolerance
-from ..probe.localize import Localization, check_points, locate
+from ..probe.localize import Localization, check_points
+from ..probe.records import ProbeReading, VisionPrior
 from ..surface.io import read_surface
 from ..surface.map import SurfaceMap
 from ..vision.calibration import Calibration, fit_calibration, load_calibration, read_points_csv
-from ..vision.pipeline import Manifest, VisionResult, check_frame, load_manifest, locate_part
+from ..vision.pipeline import Manifest, VisionResult, check_frame, load_manifest
 from ..vision.pipeline import read_image as _read_image
 from .job import Job
-from .offsets import format_offset
-from .program import Program, plan_program
+from .steps import (
+    corrected_program,
+    locate_part,
+    probe_radius,
+    read_probe,
+    read_vision,
+    see_part,
+    work_offsets,
+)
 
 __all__ = [
     "JobInputs",
@@ -142,10 +153,13 @@ class JobInputs:
 
     Attributes
     ----------
-    probe_points : (n, 3) ndarray
-        Ball centres at trigger, machine frame, mm.
-    approach : (n, 3) ndarray or None
-        Unit approach directions (the CSV's i, j, k), when given.
+    probe : ProbeReading
+        The probe's points (ball centres at trigger, machine frame, mm; the approach
+        directions when given), from the CSV and its sidecar or from the controller log.
+    tip_radius_mm : float
+        The ball radius the localization uses (:func:`~mrfpos.workflow.steps.probe_radius`).
+    tip_radius_source : str
+        Where it came from, in words.
     manifest : Manifest or None
         The shots, their images read into arrays, with the calibration resolved.
     calibration : Calibration or None
@@ -159,8 +173,9 @@ class JobInputs:
         A dwell map computed elsewhere (``polishing.dwell``).
     """
 
-    probe_points: Array
-    approach: Array | None
+    probe: ProbeReading
+    tip_radius_mm: float
+    tip_radius_source: str = ""
     manifest: Manifest | None = None
     calibration: Calibration | None = None
     calibration_source: str = ""
@@ -169,12 +184,25 @@ class JobInputs:
     removal: RemovalFunction | None = None
     dwell: DwellMap | None = None
 
+    @property
+    def probe_points(self) -> Array:
+        """Ball centres at trigger, machine frame, mm (``probe.points``)."""
+        return self.probe.points
+
+    @property
+    def approach(self) -> Array | None:
+        """Unit approach directions, when given (``probe.approach``)."""
+        return self.probe.approach
+
     def summary(self) -> dict[str, Any]:
         """What was read, JSON-ready (for ``--dry-run`` and ``summary.json``)."""
         out: dict[str, Any] = {
             "probe": {
-                "n_points": int(self.probe_points.shape[0]),
+                "n_points": self.probe.n_points,
                 "approach_vectors": self.approach is not None,
+                "tip_radius_mm": self.tip_radius_mm,
+                "tip_radius_source": self.tip_radius_source,
+                "plan_id": self.probe.plan_id,
             }
         }
         if self.manifest is not None and self.calibration is not None:
@@ -274,7 +302,7 @@ def prepare_job(job: Job) -> JobInputs:
     Parameters
     ----------
     job : Job
-        From :func:`~mrfpos.machine.job.load_job` (which has checked the job file
+        From :func:`~mrfpos.workflow.job.load_job` (which has checked the job file
         itself, that the files exist and are readable, and loaded the workpiece).
 
     Returns
@@ -293,24 +321,39 @@ def prepare_job(job: Job) -> JobInputs:
         requested depth, a bad dwell map.
     """
     wp = job.workpiece
+    pr = job.probe
+    key = "probe.points" if pr.points is not None else "probe.log"
     try:
-        points, approach = read_probe_csv(job.probe.points)
+        if pr.points is not None:
+            reading = read_probe(pr.points, workpiece=wp)
+        else:
+            reading = read_probe(log=pr.log, plan=pr.plan, stylus=pr.stylus, workpiece=wp)
     except (InputError, OSError) as exc:
-        raise _fail(job, "probe.points", exc) from None
+        raise _fail(job, key, exc) from None
+    points = reading.points
     if points.shape[0] < 3:
         raise InputError(
-            f"{job.path}: probe.points: {job.probe.points}: {points.shape[0]} points, "
+            f"{job.path}: {key}: {pr.points or pr.log}: {points.shape[0]} points, "
             "at least 3 are needed"
         )
     try:
         check_points(points, 3)  # coincident or collinear points: the locator's own check
     except InputError as exc:
-        raise _fail(job, "probe.points", exc) from None
+        raise _fail(job, key, exc) from None
     try:
-        check_tip_radius(wp.surface, job.probe.tip_radius_mm, wp.clear_radius_mm * 1.05)
+        tip, source = probe_radius(
+            reading,
+            wp,
+            tip_radius=pr.tip_radius_mm if pr.tip_radius_from == "job" else None,
+            stylus=pr.stylus if pr.points is not None else None,
+        )
+    except InputError as exc:
+        raise _fail(job, "probe.stylus", exc) from None
+    try:
+        check_tip_radius(wp.surface, tip, wp.clear_radius_mm * 1.05)
     except InputError as exc:
         raise _fail(job, "probe.tip_radius", exc) from None
-    out: dict[str, Any] = {"probe_points": points, "approach": approach}
+    out: dict[str, Any] = {"probe": reading, "tip_radius_mm": tip, "tip_radius_source": source}
     if job.has_vision:
         manifest, cal, source, size = _prepare_vision(job)
         out.update(manifest=manifest, calibration=cal, calibration_source=source, image_size=size)
@@ -354,7 +397,7 @@ class JobResult:
     job : Job
     inputs : JobInputs
     vision : VisionResult or None
-    vision_prior : dict or None
+    vision_prior : VisionPrior or None
         The camera result handed to the localization (``x, y, c, std``; the std the
         job's ``vision.sigma``/``sigma_c`` when given, else the pipeline's).
     localization : Localization
@@ -377,7 +420,7 @@ class JobResult:
     job: Job
     inputs: JobInputs = field(repr=False)
     vision: VisionResult | None
-    vision_prior: dict[str, Any] | None
+    vision_prior: VisionPrior | None
     localization: Localization
     plan: PolishingPlan | None = field(default=None, repr=False)
     predicted: SimulationResult | None = field(default=None, repr=False)
@@ -421,6 +464,10 @@ class JobResult:
             eta_source=source,
             fit_consistent=self.fit_consistent,
             vision_warnings=() if self.vision is None else self.vision.warnings,
+            cross_checks=self.localization.cross_checks,
+            capture_reason=(self.localization.capture or {}).get("reason"),
+            capture_checked=self.localization.capture is not None,
+            vision_notes=() if self.vision is None else self.vision.covered,
         )
 
     @property
@@ -434,7 +481,9 @@ class JobResult:
         v["rule"] = (
             "2σ of the located pose inside the limit of the tolerance in use, per DOF; the "
             "predicted η at the located uncertainty ≥ 80 %; the probe residuals consistent "
-            "with the stated noise (χ² test, p ≥ 0.001); no failed vision self-check"
+            "with the stated noise (χ² test, p ≥ 0.001); no failed vision self-check beyond "
+            "its widened σ; no failed cross-check; inside the fixture's capture range of the "
+            "nominal pose when one is known"
         )
         v["fit_consistent"] = self.fit_consistent
         return v
@@ -493,7 +542,7 @@ class JobResult:
         }
         if self.vision is not None:
             v = self.vision.to_dict()
-            v["prior"] = self.vision_prior
+            v["prior"] = None if self.vision_prior is None else self.vision_prior.to_dict()
             out["vision"] = v
         if self.program is not None:
             ps = self.program.summary()
@@ -513,25 +562,6 @@ def raised_outside_dwell_area(program: Program, plan: PolishingPlan) -> int:
     if m.shape != program.raised.shape:
         return 0
     return int(np.count_nonzero(program.raised & ~m))
-
-
-def _vision_prior(vision: VisionResult, job: Job) -> dict[str, Any]:
-    sx, sy, sc = vision.std
-    jv = job.vision
-    assert jv is not None
-    if jv.sigma_mm is not None:
-        sx = sy = jv.sigma_mm
-    if jv.sigma_c_deg is not None:
-        sc = jv.sigma_c_deg
-    source = "job" if jv.sigma_mm is not None or jv.sigma_c_deg is not None else "vision"
-    return {
-        "x": vision.x,
-        "y": vision.y,
-        "c": vision.c,
-        "std": [sx, sy, sc],
-        "std_from": source,
-        "warnings": list(vision.warnings),
-    }
 
 
 def _job_process(job: Job) -> ProcessModel:
@@ -562,7 +592,7 @@ def run_job(
     Parameters
     ----------
     job : Job
-        From :func:`~mrfpos.machine.job.load_job`.
+        From :func:`~mrfpos.workflow.job.load_job`.
     step : callable, optional
         Called with a short label before each long step (progress reporting).
     inputs : JobInputs, optional
@@ -575,7 +605,7 @@ def run_job(
     -------
     JobResult
         Nothing is written: see :func:`write_job_files` and
-        :func:`mrfpos.report.run.write_job_outputs`.
+        :func:`mrfpos.workflow.outputs.write_job_outputs`.
 
     Raises
     ------
@@ -599,17 +629,19 @@ def run_job(
     if inputs.manifest is not None:
         say("vision: edges and markers")
         t = time.perf_counter()
+        jv = job.vision
+        assert jv is not None and inputs.calibration is not None
         try:
-            vision = locate_part(
+            vision = see_part(
                 inputs.manifest,
                 inputs.calibration,
                 wp,
-                stage_sigma_mm=job.vision.stage_sigma_mm if job.vision else 0.0,
-                allow_warnings=job.vision.allow_warnings if job.vision else False,
+                stage_sigma_mm=jv.stage_sigma_mm,
+                allow_warnings=jv.allow_warnings,
             )
         except InputError as exc:
             raise _fail(job, "vision.shots", exc) from None
-        prior = _vision_prior(vision, job)
+        prior = read_vision(vision, sigma_mm=jv.sigma_mm, sigma_c_deg=jv.sigma_c_deg)
         seconds["vision_s"] = time.perf_counter() - t
 
     try:
@@ -619,18 +651,18 @@ def run_job(
     say("localization")
     t = time.perf_counter()
     try:
-        loc = locate(
+        loc = locate_part(
             wp,
-            inputs.probe_points,
+            inputs.probe,
             vision=prior,
-            tip_radius=job.probe.tip_radius_mm,
+            tip_radius=inputs.tip_radius_mm,
             probe_sigma=job.probe.sigma_mm,
             method=job.probe.method,
-            approach=inputs.approach,
             tolerance=tol,
         )
     except InputError as exc:
-        raise _fail(job, "probe.points", exc) from None
+        raise _fail(job, "probe.points" if job.probe.points else "probe.log", exc) from None
+    loc = dataclasses.replace(loc, tip_radius_source=inputs.tip_radius_source)
     seconds["localization_s"] = time.perf_counter() - t
     undetermined = [
         d.upper() for d, s in zip(DOF_NAMES, loc.std, strict=True) if not np.isfinite(s)
@@ -689,7 +721,7 @@ def run_job(
         t = time.perf_counter()
         key = "polishing.surface" if inputs.surface_map is not None else "polishing.dwell"
         try:
-            program = plan_program(dwell, wp, loc, **job.program_options())
+            program = corrected_program(dwell, wp, loc, **job.program_options())
             gcode = program.to_gcode(
                 **job.gcode_options(), created=created, source=dwell.source or None
             )
@@ -697,17 +729,9 @@ def run_job(
             raise _fail(job, key, exc) from None
         seconds["program_s"] = time.perf_counter() - t
 
-    offsets = {
-        c: format_offset(
-            loc.pose,
-            c,
-            index=job.offsets.index,
-            decimals=job.machine.decimals,
-            std=loc.std,
-            covariance=loc.covariance,
-        )
-        for c in job.offsets.controls
-    }
+    offsets = work_offsets(
+        loc, job.offsets.controls, index=job.offsets.index, decimals=job.machine.decimals
+    )
     return JobResult(
         job=job,
         inputs=inputs,
@@ -746,7 +770,7 @@ def write_job_files(result: JobResult, folder: str | Path | None = None) -> dict
     Returns
     -------
     dict
-        Role (as :meth:`~mrfpos.machine.job.Job.output_files`) → path written.
+        Role (as :meth:`~mrfpos.workflow.job.Job.output_files`) → path written.
     """
     job = result.job
     if folder is not None:
@@ -758,7 +782,7 @@ def write_job_files(result: JobResult, folder: str | Path | None = None) -> dict
     )
     if result.vision is not None and "vision" in names:
         v = result.vision.to_dict()
-        v["prior"] = result.vision_prior
+        v["prior"] = None if result.vision_prior is None else result.vision_prior.to_dict()
         written["vision"] = write_json_atomic(names["vision"], to_jsonable(v))
     if result.plan is not None and result.dwell is not None and "dwell" in names:
         written["dwell"] = _write_npz(names["dwell"], result.dwell)

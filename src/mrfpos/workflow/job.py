@@ -16,8 +16,12 @@ A job names everything a run needs; paths are relative to the job file::
     allow_warnings = false            # go on when the vision's self-checks fail [false]
 
     [probe]                           # required
-    points = "probe.csv"              # probe CSV (required)
-    tip_radius = 1.0                  # mm (default: the workpiece file's probe.tip_radius)
+    points = "probe.csv"              # probe CSV (its sidecar probe.csv.json read too)
+    log = "probe.log"                 # or the controller's log of the measuring program,
+    plan = "probe.plan.json"          #   read against its plan (as mrfpos probe-read)
+    stylus = "stylus.json"            # stylus calibration: its effective radius [none]
+    tip_radius = 1.0                  # mm (default: the stylus's, the CSV sidecar's, the
+                                      #   workpiece file's probe.tip_radius, in that order)
     sigma = 0.00245                   # one probe point's noise, mm
     method = "joint"                  # joint | paper
     tolerance = "paper"               # paper | a tolerance JSON [the part's shipped budget]
@@ -55,7 +59,7 @@ the job's folder (outside it only with ``allow_outside``, ``mrfpos run
 file and the key. The :class:`Job` it returns has one dataclass per table
 (:class:`JobProbe`, :class:`JobVision`, :class:`JobPolishing`, :class:`JobMachine`,
 :class:`JobOffsets`). The contents of the named
-files are left to their own readers (:func:`mrfpos.machine.run.prepare_job` runs them
+files are left to their own readers (:func:`mrfpos.workflow.run.prepare_job` runs them
 all before any work), except the workpiece, whose reader is loaded here.
 
 ``polishing.removal`` is a specification of :func:`mrfpos.polishing.removal.load_removal`
@@ -76,9 +80,17 @@ from .._limits import check_limit
 from .._schema import check_schema, number
 from ..errors import InputError
 from ..geometry.workpiece import SHIPPED_WORKPIECES, Workpiece, load_workpiece
-from .defaults import CLEARANCE_MM, DECIMALS, MAX_FEED_MM_MIN, check_decimals, check_offset_index
-from .offsets import CONTROLS, offset_suffix
-from .program import MachineLimits, check_preamble
+from ..machine.blocks import check_name
+from ..machine.defaults import (
+    CLEARANCE_MM,
+    DECIMALS,
+    MAX_FEED_MM_MIN,
+    check_decimals,
+    check_offset_index,
+)
+from ..machine.offsets import CONTROLS, offset_suffix
+from ..machine.program import MachineLimits, check_preamble
+from ..probe.records import sidecar_path
 
 __all__ = [
     "JOB_SCHEMA",
@@ -111,6 +123,9 @@ JOB_SCHEMA: dict[str, Any] = {
     },
     "probe": {
         "points": _STR,
+        "log": _STR,
+        "plan": _STR,
+        "stylus": _STR,
         "tip_radius": _NUM,
         "sigma": _NUM,
         "method": _STR,
@@ -154,9 +169,11 @@ class JobProbe:
 
     Attributes
     ----------
-    points : Path
-        The probe CSV.
-    tip_radius_mm : float
+    points : Path or None
+        The probe CSV (None with ``log``).
+    tip_radius_mm : float or None
+        The job's ``tip_radius``, else the workpiece file's; None when neither gives one
+        and the stylus, the log's plan or the CSV's sidecar will.
     sigma_mm : float or None
         One probe point's noise; None: the localization's default noise model.
     method : str
@@ -164,13 +181,25 @@ class JobProbe:
     tolerance : Path, str or None
         The tolerance the pose is judged against: ``"paper"``, a tolerance JSON, or None
         (the part's own shipped budget, else the paper's values).
+    log, plan : Path or None
+        The controller's log of the measuring program and its plan JSON (instead of
+        ``points``).
+    stylus : Path or None
+        A stylus calibration JSON: its effective radius replaces the nominal one.
+    tip_radius_from : str
+        ``"job"`` (its ``tip_radius``), ``"workpiece"`` (the workpiece file's, used only
+        when the stylus, the plan or the sidecar give none) or ``""``.
     """
 
-    points: Path
-    tip_radius_mm: float
+    points: Path | None
+    tip_radius_mm: float | None
     sigma_mm: float | None
     method: str
     tolerance: Path | str | None = None
+    log: Path | None = None
+    plan: Path | None = None
+    stylus: Path | None = None
+    tip_radius_from: str = "job"
 
 
 @dataclass(frozen=True)
@@ -312,9 +341,12 @@ class Job:
     def inputs(self) -> tuple[Path, ...]:
         """Every file the job names (the job file first)."""
         v, p = self.vision, self.polishing
-        named = [self.path, self.probe.points]
+        pr = self.probe
+        named = [self.path, pr.points, pr.log, pr.plan, pr.stylus]
         named += [] if v is None else [v.shots, v.calibration]
         named += [p.surface, p.dwell, p.removal if isinstance(p.removal, Path) else None]
+        if p.process.partition(":")[0].partition("-")[0].strip().lower() not in _PROCESS_SPECS:
+            named.append(Path(p.process))
         if self.workpiece.source and os.path.isfile(self.workpiece.source):
             named.append(Path(self.workpiece.source))
         return tuple(x for x in named if x is not None)
@@ -387,7 +419,10 @@ class Job:
             "workpiece": self.workpiece.source,
             "outputs": str(self.outputs),
             "probe": {
-                "points": str(self.probe.points),
+                "points": s(self.probe.points),
+                "log": s(self.probe.log),
+                "plan": s(self.probe.plan),
+                "stylus": s(self.probe.stylus),
                 "tip_radius_mm": self.probe.tip_radius_mm,
                 "sigma_mm": self.probe.sigma_mm,
                 "method": self.probe.method,
@@ -486,8 +521,24 @@ class _Reader:
             return text
         return self.file(value, "polishing.removal")
 
+    def process(self, value: str) -> str:
+        """A process model (``default``, ``none``, ``default:k=v``, ``default-group``) or
+        a file inside the job's folder; either is loaded here, so ``--dry-run`` checks it."""
+        from ..polishing.process import load_process
+
+        text = value.strip()
+        head = text.partition(":")[0].partition("-")[0].strip().lower()
+        if not (head in _PROCESS_SPECS and not os.path.exists(self.base / text)):
+            text = str(self.file(value, "polishing.process"))
+        try:
+            load_process(text)
+        except InputError as exc:
+            raise self.fail(f"polishing.process: {exc}") from None
+        return text
+
 
 _REMOVAL_SPECS = ("mrf", "gaussian")
+_PROCESS_SPECS = ("default", "none")
 
 
 def _name(data: dict[str, Any], r: _Reader) -> str:
@@ -498,6 +549,10 @@ def _name(data: dict[str, Any], r: _Reader) -> str:
         raise r.fail(f"name: {name!r} cannot be used in a file name")
     if any(ord(ch) < 32 or ord(ch) == 127 for ch in name) or len(name) > 200:
         raise r.fail(f"name: {name[:40]!r} holds a line break or control character (or is long)")
+    try:
+        check_name(name, "name")  # it goes into the program's header
+    except InputError as exc:
+        raise r.fail(str(exc)) from None
     return name
 
 
@@ -526,21 +581,42 @@ def _outputs(data: dict[str, Any], job_path: Path, r: _Reader, override: Path | 
 
 
 def _probe(t: dict[str, Any], workpiece: Workpiece, r: _Reader) -> JobProbe:
-    if "points" not in t:
-        raise r.fail("missing key 'probe.points'")
+    if "points" not in t and "log" not in t:
+        raise r.fail("missing key 'probe.points' (or probe.log with probe.plan)")
+    if "points" in t and "log" in t:
+        raise r.fail("probe.points and probe.log: give one of them")
+    if ("log" in t) != ("plan" in t):
+        raise r.fail("probe.log and probe.plan: the log is read against its plan; give both")
+    files = {k: r.file(t[k], f"probe.{k}") for k in ("points", "log", "plan", "stylus") if k in t}
+    told = "stylus" in files or "log" in files
+    if "points" in files and sidecar_path(files["points"]).is_file():
+        told = True  # the sidecar of probe-read names the radius the points were read with
+    tip_from = "job"
     if "tip_radius" in t:
         tip = r.positive(t["tip_radius"], "probe.tip_radius", zero=True, quantity="tip_radius_mm")
     elif workpiece.tip_radius_mm is not None:
-        tip = workpiece.tip_radius_mm
+        tip, tip_from = workpiece.tip_radius_mm, "workpiece"
+    elif told:
+        tip, tip_from = None, ""
     else:
         raise r.fail("missing key 'probe.tip_radius' (the workpiece file gives none)")
-    sigma = r.positive(t["sigma"], "probe.sigma", quantity="sigma_mm") if "sigma" in t else None
+    sigma = (
+        r.positive(t["sigma"], "probe.sigma", quantity="probe_sigma_mm") if "sigma" in t else None
+    )
     tolerance: Path | str | None = None
     if "tolerance" in t:
         text = t["tolerance"].strip()
         tolerance = "paper" if text == "paper" else r.file(text, "probe.tolerance")
     return JobProbe(
-        r.file(t["points"], "probe.points"), tip, sigma, t.get("method", "joint"), tolerance
+        files.get("points"),
+        tip,
+        sigma,
+        t.get("method", "joint"),
+        tolerance,
+        log=files.get("log"),
+        plan=files.get("plan"),
+        stylus=files.get("stylus"),
+        tip_radius_from=tip_from,
     )
 
 
@@ -592,7 +668,7 @@ def _polishing(t: dict[str, Any], r: _Reader) -> JobPolishing:
         pixel_mm=(
             None if pixel is None else r.positive(pixel, "polishing.pixel", quantity="pixel_mm")
         ),
-        process=t.get("process", "default"),
+        process=r.process(t.get("process", "default")),
         trials=trials,
     )
 
@@ -621,7 +697,7 @@ def _machine(t: dict[str, Any], r: _Reader) -> JobMachine:
         subdivide=subdivide,
         decimals=check_decimals(t.get("decimals", DECIMALS), f"{r.where}: machine.decimals"),
         clearance_mm=r.positive(
-            t.get("clearance", CLEARANCE_MM), "machine.clearance", zero=True, quantity="length_mm"
+            t.get("clearance", CLEARANCE_MM), "machine.clearance", zero=True, quantity="move_mm"
         ),
         preamble=preamble,
     )

@@ -14,11 +14,11 @@ from typing import Any
 
 from .._io import output_folder, write_json_atomic
 from ..geometry.pose import DOF_NAMES, DOF_UNITS
-from ..machine.job import Job
 from ..machine.offsets import ROTATION_ORDER
-from ..machine.run import JobResult, raised_outside_dwell_area, write_job_files
-from .html import HtmlReport
-from .units import dof_unit, dof_value
+from ..report.html import HtmlReport
+from ..report.units import dof_unit, dof_value
+from .job import Job
+from .run import JobResult, raised_outside_dwell_area, write_job_files
 
 __all__ = [
     "POSE_HEADER",
@@ -67,15 +67,23 @@ def pose_rows(result: JobResult) -> list[list[object]]:
 INPUTS_HEADER = ["input", "file or value"]
 
 
-def inputs_rows(job: Job) -> list[list[object]]:
-    """The job's inputs: every file it names and the noise figures."""
+def inputs_rows(job: Job, tip_radius_source: str = "") -> list[list[object]]:
+    """The job's inputs: every file it names and the noise figures (and the tip radius
+    used, where it came from: :attr:`~mrfpos.workflow.run.JobInputs.tip_radius_source`)."""
     d = job.to_dict()
     rows: list[list[object]] = [["job file", d["job"]], ["workpiece", d["workpiece"]]]
     if job.has_vision:
         rows.append(["shots manifest", d["vision"]["shots"]])
         rows.append(["calibration", d["vision"]["calibration"] or "(the manifest's)"])
-    rows.append(["probe points", d["probe"]["points"]])
-    rows.append(["tip radius", f"{job.probe.tip_radius_mm:g} mm"])
+    pr = d["probe"]
+    if pr["points"] is not None:
+        rows.append(["probe points", pr["points"]])
+    else:
+        rows.append(["probe log", f"{pr['log']} (plan {pr['plan']})"])
+    if pr["stylus"] is not None:
+        rows.append(["stylus calibration", pr["stylus"]])
+    r = job.probe.tip_radius_mm
+    rows.append(["tip radius", tip_radius_source or ("-" if r is None else f"{r:g} mm")])
     sigma = job.probe.sigma_mm
     rows.append(
         ["probe σ", "Table 5 noise model" if sigma is None else f"{1e3 * sigma:g} µm"],
@@ -124,9 +132,9 @@ def vision_rows(result: JobResult) -> list[list[object]]:
                 f"axis rotation {cal.rotation_deg:.4f}°",
             ]
         )
-    prior = result.vision_prior or {}
-    if prior.get("std_from") == "job":
-        s = prior["std"]
+    prior = result.vision_prior
+    if prior is not None and prior.std_from == "job":
+        s = prior.std
         rows.append(["σ given to the localization", f"{1e3 * s[0]:g} µm, {s[2]:g} deg (job file)"])
     return rows
 
@@ -247,10 +255,10 @@ _SIDE_TAG = {"+x": "px", "-x": "nx", "+y": "py", "-y": "ny"}
 def write_job_figures(result: JobResult, folder: str | Path | None = None) -> dict[str, Path]:
     """Write the run's PNG figures; returns role → path (roles of ``Job.output_files``)."""
     from ..probe.plot import plot_localization
+    from ..report.figures import plot_normal_error
+    from ..report.machine import plot_program
+    from ..report.polishing import plot_maps
     from ..vision.plot import plot_shot
-    from .figures import plot_normal_error
-    from .machine import plot_program
-    from .polishing import plot_maps
 
     names = _names(result, folder)
     out: dict[str, Path] = {}
@@ -304,7 +312,7 @@ def write_job_report(
         f"({job.workpiece.surface.describe()}); run {result.created}."
     )
     page.heading("Inputs")
-    page.table(INPUTS_HEADER, inputs_rows(job))
+    page.table(INPUTS_HEADER, inputs_rows(job, result.inputs.tip_radius_source))
     if result.vision is not None:
         page.heading("Vision: centre and C angle (§3.2)")
         page.table(VISION_HEADER, vision_rows(result))

@@ -2,13 +2,14 @@
 and a budget of limits that holds η ≥ 80 % with every DOF at its limit at once.
 
 One dwell plan is made for the nominal pose; every swept error is a case
-(:class:`~mrfpos.polishing.process.Case`) polished with that error. With a process
+(:class:`~mrfpos.polishing.trials.Case`) polished with that error. With a process
 model (:mod:`mrfpos.polishing.process`) each case is polished in ``trials``
 realisations of the process errors, and η = RMS_ideal / RMS_actual is formed within
 each realisation (both with the same process errors); the sweeps report η's mean and
-spread over the trials. The work runs on an executor
+spread over the trials. The cases run in the trials through the one driver,
+:func:`~mrfpos.polishing.trials.run_cases`, on an executor
 (:mod:`mrfpos.polishing.executors`): local processes by default, a Dask cluster on
-request; the items are (trial, cases), so a trial's dwell is re-planned once.
+request.
 
 The sweeps are the paper's:
 
@@ -58,15 +59,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
-from ..geometry.normal_error import TABLE2_COMBINED, TABLE2_MAGNITUDES, normal_error
+from ..geometry.contour import TABLE2_COMBINED, TABLE2_MAGNITUDES, normal_error
 from ..geometry.pose import DOF_NAMES
 from ..geometry.workpiece import Workpiece, load_workpiece
 from ..surface.map import SurfaceMap
 from .defaults import default_surface_map
 from .executors import Executor, get_executor
-from .process import Case, ProcessModel, TrialOutput, TrialWork, load_process, run_trial
+from .plan import PolishingPlan, plan_options_for, plan_polishing
+from .pose_removal import C_MODES
+from .process import ProcessModel, resolve_process
 from .removal import RemovalFunction
-from .simulate import C_MODES, PolishingPlan, plan_polishing
+from .trials import Case, run_cases, trial_count
 
 __all__ = [
     "BUDGET_ETA_MAX",
@@ -77,12 +80,10 @@ __all__ = [
     "PAPER_NORMAL_MM",
     "PAPER_X_MM",
     "Budget",
-    "Case",
     "DofSweep",
     "ToleranceResult",
     "default_sweeps",
     "eta_threshold",
-    "run_cases_in_trials",
     "sensitivities",
     "tolerance",
     "tolerance_budget",
@@ -265,89 +266,6 @@ def _sweep(dof: str, errors: Array, eta: Array, rms: Array, pv: Array, **extra: 
     )
 
 
-# -- cases in trials, on an executor -----------------------------------------------------------
-
-
-def _width(ex: Executor) -> int:
-    return int(getattr(ex, "max_workers", 1 if ex.name == "serial" else 8))
-
-
-def _work(
-    cases: Sequence[Case],
-    trials: int,
-    model: ProcessModel,
-    width: int,
-    dwells: Mapping[int, Array] | None = None,
-) -> list[tuple[int, TrialWork]]:
-    """Executor items, each with the index of its first case: each trial's cases in
-    chunks (one case an item without a model, whose trial costs nothing to realise)."""
-    if not model.enabled:
-        chunks = len(cases)
-    else:
-        chunks = max(1, min(len(cases), math.ceil(2 * width / trials)))
-    per = max(1, math.ceil(len(cases) / max(chunks, 1)))
-    items = []
-    for t in range(trials):
-        dwell = None if dwells is None else dwells.get(t)
-        for k in range(0, max(len(cases), 1), per):
-            items.append((k, TrialWork(t, tuple(cases[k : k + per]), dwell)))
-    return items
-
-
-@dataclass(frozen=True)
-class TrialStats:
-    """(RMS, PV) per trial of the ideal and of every case, nm."""
-
-    ideal: Array  # (trials, 2)
-    cases: Array  # (trials, n_cases, 2)
-    dwells: dict[int, Array] = field(default_factory=dict, repr=False)
-
-    def eta(self) -> Array:
-        """η per trial and case, (trials, n_cases)."""
-        ri = self.ideal[:, 0][:, None]
-        r = self.cases[..., 0]
-        return np.where(r > 0, ri / np.maximum(r, 1e-300), 1.0)
-
-    def added_variance(self) -> Array:
-        """RMS_actual² − RMS_ideal² per trial and case, nm²."""
-        return self.cases[..., 0] ** 2 - self.ideal[:, 0][:, None] ** 2
-
-
-def run_cases_in_trials(
-    plan: PolishingPlan,
-    cases: Sequence[Case],
-    *,
-    model: ProcessModel,
-    trials: int,
-    executor: Executor,
-    progress: bool = False,
-    label: str = "cases",
-    dwells: Mapping[int, Array] | None = None,
-) -> TrialStats:
-    """Polish every case in every trial on ``executor``.
-
-    Returns
-    -------
-    TrialStats
-        With the trials' re-planned dwell maps (to pass back as ``dwells`` for a later
-        batch of the same trials, which then skips re-planning).
-    """
-    items = _work(cases, trials, model, _width(executor), dwells)
-    outs: list[TrialOutput] = executor.map(
-        run_trial, [w for _, w in items], context=(plan, model), progress=progress, label=label
-    )
-    ideal = np.zeros((trials, 2))
-    stats = np.zeros((trials, len(cases), 2))
-    kept: dict[int, Array] = dict(dwells or {})
-    for (first, _), out in zip(items, outs, strict=True):
-        ideal[out.trial] = out.ideal
-        if out.cases:
-            stats[out.trial, first : first + len(out.cases)] = out.cases
-        if out.planned_dwell_s is not None:
-            kept[out.trial] = out.planned_dwell_s
-    return TrialStats(ideal, stats, kept)
-
-
 # -- the budget --------------------------------------------------------------------------------
 
 
@@ -492,7 +410,7 @@ def tolerance_budget(
     *,
     model: ProcessModel,
     trials: int,
-    executor: Executor,
+    executor: Executor | str | None = None,
     rms_ideal_nm: float,
     weights: Mapping[str, float] | None = None,
     dwells: Mapping[int, Array] | None = None,
@@ -537,7 +455,7 @@ def tolerance_budget(
         vec = np.array([lim[d] for d in DOF_NAMES])
         poses = _sign_cases(wp, vec, grid_mm, plan.tool_axis)
         cases = [Case("budget", 0.0, tuple(map(float, g))) for g in poses]
-        st = run_cases_in_trials(
+        st = run_cases(
             plan,
             cases,
             model=model,
@@ -683,9 +601,10 @@ def tolerance(
         error in mm). Default :func:`default_sweeps`.
     combined : (6,) array_like or None
         The combined case (default Table 2's); None to skip it.
-    process : ProcessModel or str, optional
-        The process errors besides position (:func:`~mrfpos.polishing.process.load_process`
-        specification); None: none (the paper's simulation, one trial).
+    process : ProcessModel, str or path, optional
+        The process errors besides position
+        (:func:`~mrfpos.polishing.process.resolve_process`: a model, a name or a file);
+        None: none (the paper's simulation, one trial).
     trials : int
         Realisations of the process model per case (1 without a model).
     c_mode : {"part", "spot"}
@@ -704,7 +623,7 @@ def tolerance(
         Reuse a plan (then ``surface_map``, ``removal`` and ``plan_options`` are
         ignored).
     **plan_options
-        Passed to :func:`~mrfpos.polishing.simulate.plan_polishing`. With a process
+        Passed to :func:`~mrfpos.polishing.plan.plan_polishing`. With a process
         model whose machine has a feed limit, the plan gets it too
         (``max_feed_mm_min``) unless given.
 
@@ -713,10 +632,8 @@ def tolerance(
     ToleranceResult
     """
     t0 = time.perf_counter()
-    model = ProcessModel.none() if process is None else load_process(process)
-    if isinstance(trials, bool) or int(trials) != trials or trials < 1:
-        raise InputError(f"trials: expected an integer ≥ 1, got {trials!r}")
-    trials = int(trials) if model.enabled else 1
+    model = resolve_process(process)
+    trials = trial_count(model, trials)
     if c_mode not in C_MODES:
         raise InputError(f"c_mode: expected 'part' or 'spot', got {c_mode!r}")
     wp = load_workpiece(workpiece) if plan is None else plan.workpiece
@@ -736,7 +653,7 @@ def tolerance(
             raise InputError(f"tolerance: combined error must have 6 values, got {gc.shape}")
         cases.append(Case("combined", 0.0, tuple(float(v) for v in gc), 0.0, c_mode))
     ex = get_executor(executor, workers=workers)
-    st = run_cases_in_trials(
+    st = run_cases(
         plan, cases, model=model, trials=trials, executor=ex, progress=progress, label="tolerance"
     )
     eta, added = st.eta(), st.added_variance()
@@ -793,15 +710,3 @@ def tolerance(
         combined_eta_std=combined_std,
         budget=bud,
     )
-
-
-def plan_options_for(model: ProcessModel, options: Mapping[str, Any]) -> dict[str, Any]:
-    """Plan options with the process model's machine feed limit, unless one is given.
-
-    The planner knows the machine's largest feed (it is not an error: a dwell below
-    ``spacing / v_max`` cannot be run), so a plan for a modelled machine honours it.
-    """
-    out = dict(options)
-    if model.max_feed_mm_min is not None and out.get("max_feed_mm_min") is None:
-        out["max_feed_mm_min"] = model.max_feed_mm_min
-    return out

@@ -1,0 +1,157 @@
+"""What the operator does about a refused or failed set-up: one line per kind of reason.
+
+The set-up's reason (the record's ``reason``) is one line naming the check; :func:`advice`
+gives beside it what to do at the machine and where the docs explain the check
+(docs/vision.md "The self-checks", docs/machine.md). The first rule whose words all appear
+in the reason wins; a reason no rule knows gets the generic line.
+"""
+
+from __future__ import annotations
+
+__all__ = ["RULES", "advice"]
+
+#: (words that must all appear in the reason, lower case; what to do; the docs' place).
+RULES: tuple[tuple[tuple[str, ...], str, str], ...] = (
+    (
+        ("interrupt",),
+        "The set-up was stopped: the machine is stopped and the offsets are as before. "
+        "Start it again when ready.",
+        "docs/operator.md",
+    ),
+    (
+        ("busy",),
+        "Another set-up runs on this controller: wait for it to end (or stop it) first.",
+        "docs/operator.md",
+    ),
+    (
+        ("capture",),
+        "The part sits too far from its nominal pose for the fixture: re-clamp it near the "
+        "nominal position and orientation (or correct the job's nominal pose) and start again.",
+        "docs/machine.md, the machine file's [fixture] capture",
+    ),
+    (
+        ("tolerance",),
+        "The part was measured but its pose is not known well enough for the budget: check the "
+        "stylus and the calibration, clean the part and the probe tip, and run the set-up again.",
+        "docs/machine.md, the verdict",
+    ),
+    (
+        ("not homed",),
+        "Home every axis on the controller, then start again.",
+        "docs/machine.md, preflight",
+    ),
+    (
+        ("g92",),
+        "Clear the G92 offset (G92.1) on the controller, then start again.",
+        "docs/machine.md, preflight",
+    ),
+    (
+        ("override",),
+        "Set the feed override to 100 % (the stylus radius was qualified at one feed).",
+        "docs/machine.md, preflight",
+    ),
+    (
+        ("inch",),
+        "Switch the controller to millimetres (G21), then start again.",
+        "docs/machine.md, preflight",
+    ),
+    (
+        ("idle",),
+        "Wait until the controller is idle (no program running, no MDI), then start again.",
+        "docs/machine.md, preflight",
+    ),
+    (
+        ("offsets changed",),
+        "The controller's offsets changed since the set-up measured: nothing was written. "
+        "Run the set-up again.",
+        "docs/operator.md, apply",
+    ),
+    (
+        ("trigger",),
+        "A touch did not trigger (or triggered early): check that the part is clamped where "
+        "the camera saw it, the probe is switched on and its tip is clean.",
+        "docs/machine.md, the measuring program",
+    ),
+    (
+        ("camera",),
+        "The camera gave no frame: check its cable and power and the machine file's "
+        "[camera] spec, then start again.",
+        "docs/machine.md, the camera",
+    ),
+    (
+        ("abort",),
+        "The controller aborted the measuring program: clear the controller's error, check the "
+        "machine, then start again (the offsets are as before).",
+        "docs/machine.md, the measuring program",
+    ),
+    (
+        ("no rectangular marker",),
+        "No marker where its shot looked for it: the part is turned or shifted from its nominal "
+        "pose (or the marker is dirty or covered). Re-clamp it near the nominal orientation, "
+        "clean the marker and start again.",
+        "docs/vision.md, Refused outright",
+    ),
+    (
+        ("shot",),
+        "The camera shots disagree: a stage position or the calibration is wrong — check the "
+        "camera's mounting and offset, recalibrate (mrfpos calibrate --machine) and start again.",
+        "docs/vision.md, The self-checks (shot agreement, leave-one-out)",
+    ),
+    (
+        ("marker",),
+        "A marker was not where the part says: is it in the frame, clean, the part turned the "
+        "right way? Check the part file's markers.",
+        "docs/vision.md, The self-checks (marker spacing, marker position)",
+    ),
+    (
+        ("diameter",),
+        "The measured diameter is not the part file's: is it the right part, and the "
+        "calibration the camera's current one? Check both.",
+        "docs/vision.md, The self-checks (diameter)",
+    ),
+    (
+        ("saturat",),
+        "The frame is over-exposed: lower the camera's exposure or the light.",
+        "docs/vision.md, Refused outright",
+    ),
+    (
+        ("edge",),
+        "The part's edge was not seen cleanly: clean the edge, check the light and that the "
+        "part is inside the camera's field.",
+        "docs/vision.md, The self-checks (edge residual, edge points)",
+    ),
+    (
+        ("outline",),
+        "The outline fit rejected an arc: a stage position or the calibration is off, or the "
+        "edge is chipped there.",
+        "docs/vision.md, The self-checks (outline fit)",
+    ),
+    (
+        ("calibration",),
+        "Recalibrate the camera on the machine (mrfpos calibrate --machine) and start again.",
+        "docs/vision.md, nine-point calibration",
+    ),
+    (
+        ("residual",),
+        "The probe points do not fit the part's surface: clean the part and the tip, check the "
+        "stylus qualification (mrfpos probe-calibrate run --machine).",
+        "docs/probe.md",
+    ),
+)
+
+_GENERIC = (
+    "Read the set-up's log in its out folder; fix what it names and start again "
+    "(the offsets are as before).",
+    "docs/machine.md",
+)
+
+
+def advice(reason: str | None) -> dict[str, str] | None:
+    """What to do about ``reason`` (``{"do": ..., "docs": ...}``), or None without one."""
+    if not reason:
+        return None
+    text = reason.lower()
+    for words, do, docs in RULES:
+        if all(w in text for w in words):
+            return {"do": do, "docs": docs}
+    return {"do": _GENERIC[0], "docs": _GENERIC[1]}

@@ -1,0 +1,763 @@
+"""The simulated machine: the headless LinuxCNC sim with a part clamped, and a camera.
+
+``mrfpos sim-machine start`` runs a daemon (this module, ``python -m mrfpos.sim.machine``)
+that owns one LinuxCNC (:class:`~mrfpos.sim.linuxcnc.LinuxCNCSim`) and the camera renderer,
+and writes the machine file (``machine.toml``, CONTRACTS.md "The machine in the loop") a
+set-up reads to reach it:
+
+- the **controller** is LinuxCNC itself, reached on ``linuxcncrsh``'s TCP port (5007) as
+  any client would; nothing of the sim sits between a client and the controller;
+- the **probe** (``probe_component.py``) touches the part, clamped at the hidden pose the
+  sim was started with, and the reference sphere;
+- the **camera** is pylon's camera emulation playing one file, ``camera/frame.png``: each
+  time the machine comes to rest at a new position (in position, no velocity, the position
+  unchanged for :data:`CAMERA_SETTLE_S`) or the program pulses the trigger output
+  (``motion.digital-out-00``) at rest, the daemon renders what a camera at the machine's
+  *physical* position would see (:func:`mrfpos.sim.camera.render_frame` from the joints'
+  feedback plus the camera's true offset: the part's outline and markers, the calibration
+  target), writes it atomically, and raises the exposure-done line
+  ``motion.digital-in-00`` (a HAL flip-flop that the servo thread forces low while the
+  machine is not in position: a line seen high after a move belongs to a frame taken after
+  it). A sidecar ``camera/frame.json`` records the frame's number and positions, for
+  debugging only;
+- **faults** (:data:`FAULTS`) switched at start or on the running sim.
+
+The daemon answers requests on a TCP port of 127.0.0.1 (``sim.json`` in the state folder
+holds the port and a token, mode 0600): ``status``, ``fault``, ``place`` (another part or
+pose), ``stop``, and ``sim`` (a method of the LinuxCNC sim: ``status``, ``set_scene``,
+``mdi``, ``run``, ``restart``), so a test session shares the one LinuxCNC a host can run
+(:class:`SimMachineClient` has the :class:`~mrfpos.sim.linuxcnc.LinuxCNCSim` methods).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import secrets
+import signal
+import socket
+import socketserver
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._io import atomic_path, write_json_atomic, write_text_atomic
+from ..errors import InputError
+from ..geometry.pose import pose_matrix
+from ..geometry.workpiece import load_workpiece
+from ..machine.probe_program import ProbeSettings
+
+__all__ = [
+    "CALIBRATION_TARGET_MM",
+    "CAMERA_OFFSET_MM",
+    "FAULTS",
+    "FRAME_SIZE_PX",
+    "REFERENCE_SPHERE_CENTRE_MM",
+    "REFERENCE_SPHERE_DIAMETER_MM",
+    "SimMachineClient",
+    "SimMachineError",
+    "camera_model",
+    "machine_toml",
+    "start",
+    "stop",
+]
+
+Array = NDArray[np.float64]
+
+#: The faults of the contract's table (``none`` switches them off).
+FAULTS = ("probe-miss", "camera-timeout", "abort", "stage-short")
+#: The camera's frame (px): inside the 4096 × 4096 pylon's emulation allows.
+FRAME_SIZE_PX = (2048, 1536)
+#: The camera focal point minus the tool point (ball centre) as the machine file states it, mm.
+CAMERA_OFFSET_MM = (0.0, -80.0, -15.0)
+#: Where the camera really sits relative to that (its mounting error, mm): the on-machine
+#: calibration measures it; a set-up that trusted the nominal offset would see it.
+CAMERA_MOUNT_ERROR_MM = (0.035, -0.020, 0.0)
+#: The calibration target: a dark round dot (diameter mm) on a bright plate (radius mm).
+CALIBRATION_TARGET_MM = (200.0, 0.0, 20.0)
+CALIBRATION_TARGET_DIAMETER_MM = 2.0
+CALIBRATION_PLATE_RADIUS_MM = 12.0
+#: The nine-point grid's step, mm: a fifth of the 9.8 × 7.4 mm field.
+CALIBRATION_STEP_MM = (2.0, 1.5)
+#: The reference sphere of the stylus qualification.
+REFERENCE_SPHERE_CENTRE_MM = (260.0, 80.0, 15.0)
+REFERENCE_SPHERE_DIAMETER_MM = 25.0
+TIP_RADIUS_MM = 1.0
+#: linuxcncrsh's port (the INI's DISPLAY line).
+CONTROLLER_PORT = 5007
+#: The machine has to stand still this long before the camera exposes, s.
+CAMERA_SETTLE_S = 0.05
+#: Depth of field (half, mm) and the blur beyond it (px of PSF σ per mm of defocus).
+DEPTH_OF_FIELD_MM = 0.2
+DEFOCUS_PX_PER_MM = 4.0
+#: The touch after which the ``abort`` fault aborts the running program.
+ABORT_AFTER_TOUCHES = 3
+#: The new XY position after switching ``stage-short`` on whose frames are taken short, and
+#: by how much, mm.
+STAGE_SHORT_FRAME = 2
+STAGE_SHORT_MM = 0.050
+#: A free-running camera's frame period at rest: its ready line falls and rises again.
+REPULSE_S = 0.25
+_POLL_S = 0.005
+#: linuxcnc.MODE_AUTO and linuxcnc.INTERP_IDLE (the driver's status is plain numbers).
+_MODE_AUTO = 2
+_INTERP_IDLE = 1
+_STATE = "sim.json"
+
+
+class SimMachineError(RuntimeError):
+    """The simulated machine cannot do what was asked (one line)."""
+
+
+def camera_model(**overrides: Any) -> Any:
+    """The sim's true camera: the paper's optics (4.8 µm a pixel on the part, slightly
+    turned and anamorphic) on a 2048 × 1536 sensor, the true mounting offset, a little
+    dust; ``overrides`` replace attributes."""
+    from .camera import CameraModel
+
+    off = np.add(CAMERA_OFFSET_MM, CAMERA_MOUNT_ERROR_MM)
+    base: dict[str, Any] = dict(
+        width_px=FRAME_SIZE_PX[0],
+        height_px=FRAME_SIZE_PX[1],
+        offset_mm=(float(off[0]), float(off[1])),
+        specks=6,
+        edge_specks=1,
+        scratches=1,
+    )
+    return CameraModel(**{**base, **overrides})
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(float(v))
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_fmt(x)}" for k, x in v.items()) + " }"
+    return "[" + ", ".join(_fmt(x) for x in v) + "]"
+
+
+def machine_toml(state: str | os.PathLike[str], probe: ProbeSettings | None = None) -> str:
+    """The machine file of the simulated machine (CONTRACTS.md), as text (``probe``: the
+    shop's defaults with the sim's 1 mm ball)."""
+    probe = probe or ProbeSettings(tip_radius_mm=TIP_RADIUS_MM)
+    frame = Path(state).resolve() / "camera" / "frame.png"
+    tables: list[tuple[str, dict[str, Any], str]] = [
+        (
+            "controller",
+            {"url": f"linuxcnc://127.0.0.1:{CONTROLLER_PORT}"},
+            "LinuxCNC's linuxcncrsh (passwords: the INI's DISPLAY line)",
+        ),
+        (
+            "camera",
+            {
+                "spec": f"pylon-emu:{frame}",
+                "exposure_us": 2000.0,
+                "gain_db": 0.0,
+                "offset_mm": [float(v) for v in CAMERA_OFFSET_MM],
+                "ready_input": 0,
+            },
+            "camera focal point - tool point (mm); ready_input: the digital input "
+            "(motion.digital-in-NN) that rises when a frame is ready",
+        ),
+        (
+            "calibration_target",
+            {
+                "position_mm": [float(v) for v in CALIBRATION_TARGET_MM],
+                "step_mm": [float(v) for v in CALIBRATION_STEP_MM],
+            },
+            f"a dark {CALIBRATION_TARGET_DIAMETER_MM:g} mm dot on a bright plate; step_mm: "
+            "the nine-point grid's step (the dot stays inside the frame)",
+        ),
+        (
+            "reference_sphere",
+            {
+                "centre_mm": [float(v) for v in REFERENCE_SPHERE_CENTRE_MM],
+                "diameter_mm": float(REFERENCE_SPHERE_DIAMETER_MM),
+            },
+            "",
+        ),
+        (
+            "probe",
+            {k: float(v) for k, v in vars(probe).items() if v is not None},
+            "feeds mm/min; back-off, search (past the planned point), clearance mm; settle s; "
+            "the nominal ball radius, mm",
+        ),
+        ("offsets", {"work": 1, "measure": 9}, "G54 is written by setup; G59.3 is mrfpos's"),
+        (
+            "fixture",
+            {"capture": {"xy_mm": 1.0, "z_mm": 0.5, "ab_deg": 0.2, "c_deg": 2.0}},
+            "how far from its nominal pose a part may sit and still be measured",
+        ),
+    ]
+    lines = [
+        "# The simulated machine (mrfpos sim-machine): LinuxCNC 2.9 headless, pylon's",
+        "# camera emulation playing the frame the sim renders. Written by sim-machine start.",
+    ]
+    for name, values, note in tables:
+        lines.append("")
+        if note:
+            lines.append(f"# {note}")
+        lines.append(f"[{name}]")
+        lines += [f"{k} = {_fmt(v)}" for k, v in values.items()]
+    return "\n".join(lines) + "\n"
+
+
+# -- the scenes --------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class _Placed:
+    """The part on the machine: its probe bodies and what the camera sees of it."""
+
+    workpiece: str
+    pose: Array
+    scene: Any  # mrfpos.sim.camera.Scene of the part
+    rim_z_mm: float
+
+    def probe_scene(self) -> dict[str, Any]:
+        from .linuxcnc import part_scene
+
+        sphere = {
+            "kind": "sphere",
+            "centre": [float(v) for v in REFERENCE_SPHERE_CENTRE_MM],
+            "radius": 0.5 * REFERENCE_SPHERE_DIAMETER_MM,
+        }
+        return part_scene(self.workpiece, self.pose, tip_radius_mm=TIP_RADIUS_MM, extra=[sphere])
+
+
+def _place(workpiece: str, pose: ArrayLike, camera: Any) -> _Placed:
+    from .camera import part_scene
+
+    wp = load_workpiece(workpiece)
+    g = np.asarray(pose, dtype=float)
+    T = pose_matrix(g)
+    ro = 0.5 * wp.outline_diameter_mm
+    rim_z = float((T[:3, :3] @ np.array([0.0, 0.0, float(wp.surface.profile(ro))]) + T[:3, 3])[2])
+    return _Placed(str(workpiece), g, part_scene(wp, g, camera), rim_z)
+
+
+def _target_scene(camera: Any) -> Any:
+    from .camera import Scene
+
+    return Scene(
+        dots=[(np.array(CALIBRATION_TARGET_MM[:2]), 0.5 * CALIBRATION_TARGET_DIAMETER_MM)],
+        part_level=camera.background_level,
+        background_level=camera.part_level,
+    )
+
+
+# -- the daemon ----------------------------------------------------------------------------
+class _Daemon:
+    """Owns the LinuxCNC sim and the camera; serves requests (module notes)."""
+
+    def __init__(self, state: Path, workpiece: str, pose: Array, fault: str, slow: float):
+        from .linuxcnc import LinuxCNCSim
+
+        self.state = state
+        self.camera = camera_model()
+        self.true_dz = CAMERA_OFFSET_MM[2] + CAMERA_MOUNT_ERROR_MM[2]
+        self.target = _target_scene(self.camera)
+        self.lock = threading.RLock()
+        self.stopping = threading.Event()
+        self.token = secrets.token_hex(16)
+        self.fault = "none"
+        self.frames = 0
+        self.touches = 0
+        self.fault_frames = 0
+        self.aborts = 0
+        self.last_probed: list[float] | None = None
+        self.rest_pos: Array | None = None
+        self.rest_since = 0.0
+        self.rendered_rest = False
+        self.last_xy: Array | None = None
+        self.short_at: Array | None = None
+        self.short_vec = np.zeros(2)
+        self.trigger = False
+        self.frame_valid = False
+        self.last_pulse = 0.0
+        self.exposures: list[dict[str, float]] = []
+        self.placed = _place(workpiece, pose, self.camera)
+        (state / "camera").mkdir(parents=True, exist_ok=True)
+        write_text_atomic(
+            state / "machine.toml",
+            machine_toml(state, ProbeSettings(slow_mm_min=slow, tip_radius_mm=TIP_RADIUS_MM)),
+        )
+        self.sim = LinuxCNCSim(state / "lcnc")
+        self.sim.set_scene(self.placed.probe_scene())
+        # a first frame, so that the camera's file exists when a set-up opens it
+        st = self.sim.request("camera")
+        here = np.array(st["actual_position"], dtype=float)
+        self._expose(here, here)
+        self.set_fault(fault)
+
+    # -- requests ------------------------------------------------------------------------
+    def set_fault(self, name: str) -> None:
+        if name not in (*FAULTS, "none"):
+            raise InputError(f"fault: expected one of {', '.join(FAULTS)} or none, got {name!r}")
+        with self.lock:
+            previous, self.fault = self.fault, name
+            self.touches = 0
+            self.fault_frames = 0
+            self.short_at = None
+            self.rendered_rest = self.frame_valid = False  # a new frame where it stands
+            if name == "probe-miss":
+                self.sim.set_scene({"tip_radius_mm": TIP_RADIUS_MM, "bodies": []})
+            elif previous == "probe-miss":
+                self.sim.set_scene(self.placed.probe_scene())
+
+    def place(self, workpiece: str, pose: ArrayLike) -> None:
+        placed = _place(workpiece, pose, self.camera)
+        with self.lock:
+            self.placed = placed
+            if self.fault != "probe-miss":
+                self.sim.set_scene(placed.probe_scene())
+            self.rendered_rest = self.frame_valid = False  # a new frame of the new part
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "pid": os.getpid(),
+            "fault": self.fault,
+            "frames": self.frames,
+            "touches": self.touches,
+            "aborts": self.aborts,
+            "exposures": list(self.exposures),
+            "workpiece": self.placed.workpiece,
+            "pose": self.placed.pose.tolist(),
+        }
+
+    def handle(self, req: dict[str, Any]) -> Any:
+        if req.get("token") != self.token:
+            raise SimMachineError("bad token")
+        op = req.get("op")
+        if op == "status":
+            return self.status()
+        if op == "fault":
+            self.set_fault(str(req["name"]))
+            return self.status()
+        if op == "place":
+            self.place(str(req["workpiece"]), np.asarray(req["pose"], dtype=float))
+            return self.status()
+        if op == "camera":
+            with self.lock:
+                return {**self.sim.request("camera"), "rest": self.rendered_rest}
+        if op == "stop":
+            self.stopping.set()
+            return {}
+        if op == "sim":
+            method = str(req["method"])
+            if method not in ("status", "set_scene", "mdi", "run", "restart"):
+                raise SimMachineError(f"sim: no method {method!r}")
+            with self.lock:
+                if method == "mdi":
+                    return self.sim.mdi(*req.get("args", []))
+                return getattr(self.sim, method)(*req.get("args", []), **req.get("kwargs", {}))
+        raise SimMachineError(f"unknown op {op!r}")
+
+    # -- the camera ----------------------------------------------------------------------
+    def poll(self) -> None:
+        if not self.lock.acquire(timeout=0.05):
+            return  # a program runs through the sim's own driver: no camera meanwhile
+        try:
+            st = self.sim.request("camera")
+            self._watch_touches(st)
+            pos = np.array(st["actual_position"], dtype=float)
+            now = time.monotonic()
+            moving = not st["inpos"] or st["current_vel"] != 0.0
+            trigger_edge = st["trigger"] and not self.trigger
+            self.trigger = bool(st["trigger"])
+            if moving or self.rest_pos is None or np.max(np.abs(pos - self.rest_pos)) > 1e-7:
+                self.rest_pos, self.rest_since, self.rendered_rest = pos, now, False
+                self.frame_valid = False
+                return
+            if now - self.rest_since < CAMERA_SETTLE_S:
+                return
+            if st["task_mode"] == _MODE_AUTO and st["interp_state"] != _INTERP_IDLE:
+                # a program runs (a measuring program's touches): its own trigger only, so
+                # that no render takes the probe component's CPU in the middle of a touch
+                if not trigger_edge:
+                    return
+                self.rendered_rest = False
+            if self.rendered_rest and not trigger_edge:
+                if self.frame_valid and now - self.last_pulse >= REPULSE_S:
+                    # a free-running camera: its line falls and rises again with each frame
+                    # (an edge for a client that waits for one; the frame is the same)
+                    self.sim.request("pulse", clear=True)
+                    self.last_pulse = now
+                return
+            self.rendered_rest = True
+            if self.fault == "camera-timeout":
+                return  # no frame: the file stays, the line stays low
+            self.frame_valid = True
+            self._expose(pos, np.array(st["position"], dtype=float))
+        finally:
+            self.lock.release()
+
+    def _watch_touches(self, st: dict[str, Any]) -> None:
+        probed = [float(v) for v in st["probed_position"]]
+        if self.last_probed is not None and probed != self.last_probed:
+            self.touches += 1
+            if self.fault == "abort" and self.touches >= ABORT_AFTER_TOUCHES:
+                message = f"mrfpos sim-machine: fault 'abort' after touch {self.touches}"
+                self.aborts += 1
+                self.touches = 0
+                self.sim.request("abort", message=message)
+        self.last_probed = probed
+
+    def _stage_short(self, xy: Array) -> Array:
+        """The ``stage-short`` error of a frame at reported ``xy`` (mm, subtracted): at the
+        2nd new XY position after the fault was switched on, 50 µm short along the XY
+        move that led there, for as long as the machine stays at that XY (the axes did not
+        arrive; a move in Z alone does not fix it)."""
+        err = np.zeros(2)
+        last, self.last_xy = self.last_xy, xy.copy()
+        if self.fault != "stage-short":
+            return err
+        if self.short_at is not None and np.max(np.abs(xy - self.short_at)) <= 1e-6:
+            return self.short_vec
+        self.short_at = None
+        if last is None or np.max(np.abs(xy - last)) <= 1e-6:
+            return err
+        self.fault_frames += 1
+        if self.fault_frames == STAGE_SHORT_FRAME:
+            d = xy - last
+            self.short_at, self.short_vec = xy.copy(), STAGE_SHORT_MM * d / np.linalg.norm(d)
+            return self.short_vec
+        return err
+
+    def _expose(self, actual: Array, reported: Array) -> None:
+        from .camera import render_frame
+
+        phys = actual[:3].copy()
+        short = self._stage_short(actual[:2])
+        phys[:2] -= short
+        cam = self.camera
+        centre = phys[:2] + np.asarray(cam.offset_mm)
+        on_target = math.dist(centre, CALIBRATION_TARGET_MM[:2]) < CALIBRATION_PLATE_RADIUS_MM
+        scene = self.target if on_target else self.placed.scene
+        focus_z = CALIBRATION_TARGET_MM[2] if on_target else self.placed.rim_z_mm
+        defocus = abs(phys[2] + self.true_dz - focus_z)
+        blur = math.hypot(
+            cam.blur_sigma_px, DEFOCUS_PX_PER_MM * max(0.0, defocus - DEPTH_OF_FIELD_MM)
+        )
+        frame_cam = replace(
+            cam, blur_sigma_px=blur, edge_specks=0 if on_target else cam.edge_specks
+        )
+        n = self.frames + 1
+        t_render = time.monotonic()
+        img = render_frame(frame_cam, scene, phys[:2], rng=np.random.default_rng([7, n]))
+        import cv2
+
+        folder = self.state / "camera"
+        with atomic_path(folder / "frame.png") as tmp:
+            if not cv2.imwrite(str(tmp), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+                raise SimMachineError("cannot write the camera frame")
+        self.frames = n
+        write_json_atomic(
+            folder / "frame.json",
+            {
+                "frame": n,
+                "time": time.time(),
+                "physical_mm": phys.tolist(),
+                "reported_mm": reported[:3].tolist(),
+                "feedback_mm": actual[:3].tolist(),
+                "sees": "calibration target" if on_target else "part",
+                "defocus_mm": defocus,
+                "blur_sigma_px": blur,
+                "fault": self.fault,
+                "stage_short": bool(np.any(short)),
+            },
+        )
+        st = self.sim.request("camera")
+        if st["inpos"] and np.max(np.abs(np.array(st["actual_position"]) - actual)) <= 1e-7:
+            self.sim.request("pulse")
+            self.last_pulse = time.monotonic()
+        now = time.monotonic()
+        # the exposure as a set-up waits for it: from the machine at rest to the ready line
+        self.exposures.append(
+            {
+                "frame": n,
+                "at_mm": actual[:3].tolist(),
+                "rest_to_ready_s": now - self.rest_since,
+                "render_s": now - t_render,
+            }
+        )
+        del self.exposures[:-500]
+
+    # -- life ------------------------------------------------------------------------------
+    def serve(self) -> None:
+        daemon = self
+
+        class Handler(socketserver.StreamRequestHandler):
+            def handle(self) -> None:
+                try:
+                    req = json.loads(self.rfile.readline())
+                    out = {"ok": True, "result": daemon.handle(req)}
+                except Exception as exc:  # every failure is an answer, never a dead daemon
+                    out = {"ok": False, "error": " ".join(f"{exc}".split()) or type(exc).__name__}
+                self.wfile.write((json.dumps(out) + "\n").encode())
+
+        class Server(socketserver.ThreadingTCPServer):
+            daemon_threads = True
+            allow_reuse_address = True
+
+        server = Server(("127.0.0.1", 0), Handler)
+        threading.Thread(target=server.serve_forever, daemon=True).start()
+        _write_state(
+            self.state,
+            {
+                "state": "ready",
+                "pid": os.getpid(),
+                "port": server.server_address[1],
+                "token": self.token,
+                "machine": str(self.state / "machine.toml"),
+                "controller": f"linuxcnc://127.0.0.1:{CONTROLLER_PORT}",
+                "camera": f"pylon-emu:{self.state / 'camera' / 'frame.png'}",
+            },
+        )
+        try:
+            while not self.stopping.is_set():
+                try:
+                    self.poll()
+                except Exception as exc:  # the sim (restarted, stopping): report, go on
+                    print(f"camera poll: {exc}", file=sys.stderr, flush=True)
+                    time.sleep(0.2)
+                time.sleep(_POLL_S)
+        finally:
+            server.shutdown()
+            with self.lock:
+                self.sim.close()
+
+
+def _write_state(state: Path, data: dict[str, Any]) -> None:
+    path = state / _STATE
+    tmp = path.with_name(f".{_STATE}.{os.getpid()}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f)
+    os.replace(tmp, path)
+
+
+def _daemon_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="python -m mrfpos.sim.machine")
+    p.add_argument("--state", required=True)
+    p.add_argument("--workpiece", required=True)
+    p.add_argument("--pose", required=True)
+    p.add_argument("--fault", default="none")
+    p.add_argument("--slow-feed", type=float, default=25.0)
+    a = p.parse_args(argv)
+    state = Path(a.state).resolve()
+    pose = np.array([float(v) for v in a.pose.split(",")])
+    try:
+        d = _Daemon(state, a.workpiece, pose, a.fault, a.slow_feed)
+    except Exception as exc:
+        _write_state(state, {"state": "failed", "pid": os.getpid(), "error": f"{exc}"})
+        print(f"start failed: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+        return 1
+    signal.signal(signal.SIGTERM, lambda *_: d.stopping.set())
+    signal.signal(signal.SIGINT, lambda *_: d.stopping.set())
+    d.serve()
+    with contextlib.suppress(OSError):
+        (state / _STATE).unlink()
+    return 0
+
+
+# -- the client side -----------------------------------------------------------------------
+def _read_state(state: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads((state / _STATE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _ours(pid: int) -> bool:
+    """A live process running this daemon (not a reused pid)."""
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return b"mrfpos.sim.machine" in cmd and stat[stat.rindex(")") + 2] != "Z"
+
+
+def running(state: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The state of the sim running in folder ``state`` (None when none runs)."""
+    info = _read_state(Path(state))
+    if info is None or not _ours(int(info.get("pid", -1))):
+        return None
+    return info
+
+
+def start(
+    state: str | os.PathLike[str],
+    workpiece: str,
+    pose: ArrayLike,
+    *,
+    fault: str = "none",
+    slow_feed_mm_min: float = 25.0,
+    timeout: float = 120.0,
+) -> dict[str, str]:
+    """Start the simulated machine in folder ``state``; returns when it is on, homed and
+    its camera ready: ``{"machine", "controller", "camera"}``."""
+    import mrfpos
+
+    folder = Path(state).resolve()
+    load_workpiece(workpiece)  # bad input before anything starts
+    g = np.asarray(pose, dtype=float)
+    if g.shape != (6,) or not np.all(np.isfinite(g)):
+        raise InputError(f"--pose: expected 6 finite numbers, got {pose!r}")
+    if fault not in (*FAULTS, "none"):
+        raise InputError(f"--fault: expected one of {', '.join(FAULTS)} or none, got {fault!r}")
+    info = running(folder)
+    if info is not None:
+        raise SimMachineError(f"a simulated machine already runs in {folder} (pid {info['pid']})")
+    folder.mkdir(parents=True, exist_ok=True)
+    folder.chmod(0o755)  # LinuxCNC's realtime side runs as another uid (docs/machine.md)
+    (folder / _STATE).unlink(missing_ok=True)
+    env = dict(os.environ)
+    src = str(Path(mrfpos.__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (src, env.get("PYTHONPATH")) if p)
+    cmd = [
+        sys.executable,
+        "-m",
+        "mrfpos.sim.machine",
+        "--state",
+        str(folder),
+        "--workpiece",
+        str(workpiece),
+        "--pose",
+        ",".join(repr(float(v)) for v in g),
+        "--fault",
+        fault,
+        "--slow-feed",
+        repr(float(slow_feed_mm_min)),
+    ]
+    with open(folder / "daemon.log", "ab") as log:
+        proc = subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=env,
+            cwd=folder,
+            start_new_session=True,
+        )
+    t0 = time.monotonic()
+    while True:
+        info = _read_state(folder)
+        if info is not None and info.get("pid") == proc.pid:
+            if info["state"] == "ready":
+                return {k: info[k] for k in ("machine", "controller", "camera")}
+            if info["state"] == "failed":
+                proc.wait(timeout=60)
+                (folder / _STATE).unlink(missing_ok=True)
+                raise SimMachineError(f"the simulated machine did not start: {info['error']}")
+        if proc.poll() is not None:
+            raise SimMachineError(
+                f"the simulated machine exited at start (see {folder / 'daemon.log'})"
+            )
+        if time.monotonic() - t0 > timeout:
+            proc.terminate()
+            proc.wait(timeout=60)
+            raise SimMachineError(f"the simulated machine was not ready in {timeout:g} s")
+        time.sleep(0.1)
+
+
+def stop(state: str | os.PathLike[str], *, timeout: float = 60.0) -> float:
+    """Stop the sim running in ``state`` (LinuxCNC, camera, daemon); the seconds it took."""
+    folder = Path(state).resolve()
+    info = running(folder)
+    if info is None:
+        raise SimMachineError(f"no simulated machine runs in {folder}")
+    pid = int(info["pid"])
+    t0 = time.monotonic()
+    try:
+        SimMachineClient(folder)._call({"op": "stop"}, timeout=10)
+    except (SimMachineError, OSError):
+        os.kill(pid, signal.SIGTERM)  # by its pid, never by name
+    while _ours(pid):
+        if time.monotonic() - t0 > timeout:
+            os.kill(pid, signal.SIGKILL)
+            time.sleep(0.5)
+            break
+        time.sleep(0.05)
+    (folder / _STATE).unlink(missing_ok=True)
+    return time.monotonic() - t0
+
+
+class SimMachineClient:
+    """A client of a running sim: its faults and part, and the methods of
+    :class:`~mrfpos.sim.linuxcnc.LinuxCNCSim` (``status``, ``set_scene``, ``mdi``, ``run``,
+    ``restart``) run by the daemon's own LinuxCNC driver."""
+
+    def __init__(self, state: str | os.PathLike[str]):
+        self.state = Path(state).resolve()
+        info = running(self.state)
+        if info is None:
+            raise SimMachineError(f"no simulated machine runs in {self.state}")
+        self._port = int(info["port"])
+        self._token = str(info["token"])
+        self.machine_file = Path(info["machine"])
+        self.frame_file = self.state / "camera" / "frame.png"
+
+    def _call(self, req: dict[str, Any], timeout: float | None = 1800.0) -> Any:
+        with socket.create_connection(("127.0.0.1", self._port), timeout=timeout) as s:
+            s.sendall((json.dumps({**req, "token": self._token}) + "\n").encode())
+            data = b""
+            while not data.endswith(b"\n"):
+                chunk = s.recv(1 << 16)
+                if not chunk:
+                    break
+                data += chunk
+        if not data:
+            raise SimMachineError("the simulated machine closed the connection")
+        out = json.loads(data)
+        if not out["ok"]:
+            raise SimMachineError(out["error"])
+        return out["result"]
+
+    # the daemon
+    def info(self) -> dict[str, Any]:
+        return self._call({"op": "status"})  # type: ignore[no-any-return]
+
+    def fault(self, name: str) -> dict[str, Any]:
+        return self._call({"op": "fault", "name": name})  # type: ignore[no-any-return]
+
+    def place(self, workpiece: str, pose: ArrayLike) -> dict[str, Any]:
+        g = [float(v) for v in np.asarray(pose, dtype=float)]
+        return self._call({"op": "place", "workpiece": str(workpiece), "pose": g})  # type: ignore[no-any-return]
+
+    # the LinuxCNC sim
+    def _sim(self, method: str, *args: Any, **kwargs: Any) -> Any:
+        return self._call({"op": "sim", "method": method, "args": list(args), "kwargs": kwargs})
+
+    def status(self) -> dict[str, Any]:
+        return self._sim("status")  # type: ignore[no-any-return]
+
+    def set_scene(self, scene: dict[str, Any]) -> None:
+        self._sim("set_scene", scene)
+
+    def mdi(self, *lines: str) -> dict[str, Any]:
+        return self._sim("mdi", *lines)  # type: ignore[no-any-return]
+
+    def run(self, path: str | os.PathLike[str], **kwargs: Any) -> dict[str, Any]:
+        return self._sim("run", str(Path(path).resolve()), **kwargs)  # type: ignore[no-any-return]
+
+    def restart(self) -> float:
+        return float(self._sim("restart"))
+
+
+if __name__ == "__main__":
+    sys.exit(_daemon_main(sys.argv[1:]))
