@@ -394,6 +394,7 @@ def test_probe_program_plans_the_shots_with_the_calibration(tmp_path, capsys):
     )
     assert rc == 0
     man = json.loads((tmp_path / "probe.shots.json").read_text())
-    assert [e.get("angle") for e in man["shots"] if e["role"] == "edge"][4:] == [45.0, 225.0]
+    angles = [e.get("angle") for e in man["shots"] if e["role"] == "edge"]
+    assert sorted(a for a in angles if a is not None) == [45.0, 225.0] and len(angles) == 6
     rc, _, err = _run(capsys, *common, "--calibration", cal, "--out", tmp_path / "b.ngc")
     assert rc == 2 and "--camera-offset" in err and not (tmp_path / "b.ngc").exists()

@@ -25,6 +25,7 @@ from mrfpos.machine.probe_program import (
     shots_path,
     write_measuring_program,
 )
+from mrfpos.machine.travel import path_length
 from mrfpos.probe.plan import plan_probe
 
 NOMINAL = np.array([120.0, 80.0, 20.0, 0.0, 0.0, 0.0])
@@ -44,8 +45,12 @@ def test_touches_are_the_probe_plan_at_the_prior_pose(part):
     pp = plan_probe(
         load_workpiece(part), 9, nominal_pose=g, tip_radius_mm=1.0, vision_std=VISION["std"]
     )
-    assert np.allclose(plan.centres, pp.centres_m, atol=1e-12)
-    assert np.allclose(plan.approach, pp.approach_m, atol=1e-12)
+    # the plan's points, in the order of a short path (never longer than the plan's)
+    match = np.argmin(np.linalg.norm(plan.centres[:, None] - pp.centres_m[None], axis=2), axis=1)
+    assert sorted(match.tolist()) == list(range(9))
+    assert np.allclose(plan.centres, pp.centres_m[match], atol=1e-12)
+    assert np.allclose(plan.approach, pp.approach_m[match], atol=1e-12)
+    assert path_length(plan.centres) <= path_length(pp.centres_m) + 1e-9
     for t in plan.touches:
         n = -t.approach
         assert np.isclose(np.linalg.norm(t.approach), 1.0)
@@ -166,22 +171,21 @@ def test_camera_shots_and_manifest():
         s = sides[key]
         assert np.allclose(s.target[:2], g[:2] + np.array([dx, dy]))
         assert np.allclose(s.position, s.target - offset)
-    markers = [s for s in plan.shots if s.role == "marker"]
+    markers = {int(s.key): s for s in plan.shots if s.role == "marker"}
     wp = load_workpiece("flat")
-    for s, m in zip(markers, wp.marker_positions_mm, strict=True):
-        assert np.allclose(s.target, apply_pose(pose_matrix(g), [m[0], m[1], 0.0]))
+    for k, m in enumerate(wp.marker_positions_mm, start=1):
+        assert np.allclose(markers[k].target, apply_pose(pose_matrix(g), [m[0], m[1], 0.0]))
     from mrfpos.machine.probe_program import shots_manifest
 
     man = shots_manifest(plan)
-    assert [e["image"] for e in man["shots"]] == [
-        "edge_px.png",
-        "edge_nx.png",
-        "edge_py.png",
-        "edge_ny.png",
-        "marker_1.png",
-        "marker_2.png",
-    ]
-    assert man["shots"][0]["machine"] == sides["+x"].position[:2].tolist()
+    # every shot once, visited along a short path: no longer than the paper's order
+    paper = ["edge_px.png", "edge_nx.png", "edge_py.png", "edge_ny.png"]
+    paper += ["marker_1.png", "marker_2.png"]
+    assert sorted(e["image"] for e in man["shots"]) == sorted(paper)
+    at = {e["image"]: e["machine"] for e in man["shots"]}
+    stage = np.array([e["machine"] for e in man["shots"]])
+    assert path_length(stage) <= path_length([at[k] for k in paper]) + 1e-9
+    assert at["edge_px.png"] == sides["+x"].position[:2].tolist()
     text = format_measuring_program(plan)
     assert text.count("\nM64 P0\n") == 6 and text.count("\nM65 P0\n") == 6
     assert text.count("G4 P0.5\n") == 6
@@ -213,9 +217,18 @@ def test_a_small_part_is_seen_in_outline_frames_planned_by_the_calibration():
     offset = np.array([40.0, -5.0, 2.0])
     plan = plan_measurement(wp, NOMINAL, camera_offset=offset, calibration=cal, log="a.log")
     vs = plan_shots(wp, cal, nominal_centre_mm=NOMINAL[:2], nominal_c_deg=NOMINAL[5])
-    assert [s.role for s in plan.shots] == [v.role for v in vs]
+    # the vision's shots, visited in travel order (shots sharing a frame together)
+    assert sorted((v.role, v.name) for v in vs) == sorted((s.role, s.image) for s in plan.shots)
+    images = [s.image for s in plan.shots]
+    assert images == sorted(images, key=images.index)  # each frame's shots adjacent
     assert [s.role for s in plan.shots].count("outline") == 2 and plan.n_captures == 2
-    for s, v in zip(plan.shots, vs, strict=True):
+    for s in plan.shots:
+        v = next(
+            v
+            for v in vs
+            if (v.role, v.name) == (s.role, s.image)
+            and np.allclose(v.machine_mm, s.position[:2], atol=1e-12)
+        )
         assert s.image == v.name
         np.testing.assert_allclose(s.position[:2], v.machine_mm, atol=1e-12)
         host = next(h for h in plan.shots if h.image == s.image)  # the frame that is taken
@@ -234,7 +247,7 @@ def test_a_small_part_is_seen_in_outline_frames_planned_by_the_calibration():
         )
     man = shots_manifest(plan)
     parsed = parse_manifest(man, where="shots.json")
-    assert [(p.role, p.name) for p in parsed.shots] == [(v.role, v.name) for v in vs]
+    assert [(p.role, p.name) for p in parsed.shots] == [(s.role, s.image) for s in plan.shots]
     text = format_measuring_program(plan)
     assert text.count("(CAMERA SHOT ") == 2 and text.count("\nM64 P0\n") == 2
     assert "2 CAMERA SHOTS" in text
@@ -249,8 +262,8 @@ def test_extra_edge_shots_carry_their_angle_into_the_manifest():
         "flat", NOMINAL, camera_offset=[40, 0, 0], calibration=cal, extra_edges=4, log="a"
     )
     edges = [e for e in shots_manifest(plan)["shots"] if e["role"] == "edge"]
-    assert [e.get("side") for e in edges[:4]] == ["+x", "-x", "+y", "-y"]
-    assert [e["angle"] for e in edges[4:]] == [45.0, 135.0, 225.0, 315.0]
+    assert sorted(e["side"] for e in edges if "side" in e) == ["+x", "+y", "-x", "-y"]
+    assert sorted(e["angle"] for e in edges if "angle" in e) == [45.0, 135.0, 225.0, 315.0]
     assert plan.n_captures == 10
     # the plan file keeps them
     again = type(plan).from_dict(json.loads(json.dumps(plan.to_dict())))

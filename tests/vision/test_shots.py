@@ -140,9 +140,5 @@ def test_the_measuring_programs_manifest_skeleton_is_a_manifest():
 
     plan = plan_measurement("flat", [0, 0, 0, 0, 0, 0], camera_offset=[50, 0, 0])
     man = parse_manifest(shots_manifest(plan), where="skeleton")
-    assert [s.name for s in man.shots][:4] == [
-        "edge_px.png",
-        "edge_nx.png",
-        "edge_py.png",
-        "edge_ny.png",
-    ]
+    edges = sorted(s.name for s in man.shots if s.role == "edge")
+    assert edges == ["edge_nx.png", "edge_ny.png", "edge_px.png", "edge_py.png"]

@@ -81,6 +81,7 @@ from ..probe.plan import LAYOUTS, plan_probe
 from ..probe.records import VisionPrior
 from .blocks import MAX_BLOCK_CHARS, check_capture_code
 from .program import _comment, format_number
+from .travel import short_path
 
 __all__ = [
     "CONTROLS",
@@ -495,6 +496,17 @@ def _touch_lines(
     return tuple(out)
 
 
+def _in_travel_order(shots: Sequence[Shot]) -> tuple[Shot, ...]:
+    """The shots along a short path of their frames' positions (shots sharing a frame stay
+    together: one capture)."""
+    frames: dict[str, list[Shot]] = {}
+    for s in shots:
+        frames.setdefault(s.image, []).append(s)
+    groups = list(frames.values())
+    order = short_path(np.array([g[0].position[:2] for g in groups]))
+    return tuple(s for k in order for s in groups[k])
+
+
 def _plane_z(top_z: float, touches: Sequence[Touch], moves: ProbeMoves, r: float) -> float:
     starts = [t.start[2] for t in touches]
     return float(max([top_z + r + moves.plane_mm, *(s + 1.0 for s in starts)]))
@@ -729,6 +741,8 @@ def plan_measurement(
         R = pose_matrix(g)[:3, :3]
         contacts = apply_pose(pose_matrix(g), pp.contacts_w)
         normals = pp.normals_w @ R.T
+        order = short_path(contacts[:, :2])  # touched along a short path, numbered so
+        contacts, normals = contacts[order], normals[order]
         touches = _touch_lines(contacts, normals, r, moves, axis_approach=ctl == "heidenhain")
         predicted = pp.bound.std
     shots: tuple[Shot, ...] = ()
@@ -746,6 +760,7 @@ def plan_measurement(
         shots, _ = _shots(
             wp, g, offset, calibration, shot_layout=shot_layout, extra_edges=extra_edges
         )
+        shots = _in_travel_order(shots)
     plane = _plane_z(_part_top(wp, g), touches, moves, r)
     plane = max([plane, *(s.position[2] for s in shots)])
     code = str(DEFAULT_CAPTURE[ctl] if capture_code is None else capture_code).strip()
