@@ -29,13 +29,16 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
 from _common import table, write_section
 from mrfpos.cli import main
 from mrfpos.geometry import load_workpiece
+from mrfpos.machine import probe_program
 from mrfpos.machine.timing import manual_setup_time, self_positioning_setup_time
+from mrfpos.machine.travel import path_length, short_path
 from mrfpos.sim.alignment import manual_alignment_model
 from mrfpos.sim.linuxcnc import unavailable_reason
 from mrfpos.sim.machine import SimMachineClient, start, stop
@@ -102,6 +105,45 @@ def _exposure_s(client: SimMachineClient, seen: int, out: Path) -> float:
         if e["frame"] > seen and any(np.max(np.abs(s - e["at_mm"])) < 1e-5 for s in stages):
             total += e["rest_to_ready_s"]
     return total
+
+
+def _travel_mm(out: Path) -> tuple[float, float]:
+    """Travel between the set-up's frames and between its touches (XY, mm), from its files."""
+    shots = json.loads((out / "shots.json").read_text())["shots"]
+    frames = list(dict.fromkeys(tuple(s["machine"]) for s in shots))
+    points = json.loads((out / "probe.plan.json").read_text())["points"]
+    touches = [p["contact"][:2] for p in points]
+    return path_length(frames), path_length(touches)
+
+
+def _cycle(work: Path, client: SimMachineClient, n_poses: int) -> list[list[str]]:
+    """The flat's set-up at the same hidden poses with the plan's order (the paper's: the
+    four edges, then the markers; the touches as the probe plan lists them) and with the
+    short path that setup uses: the same run, the same machine."""
+    rows = []
+    wp = load_workpiece("flat")
+    for label, order in (
+        ("plan's order (before)", lambda p: np.arange(len(p))),
+        ("short path (setup)", None),
+    ):
+        rng = np.random.default_rng(3300)
+        got, located = [], 0
+        for k in range(n_poses):
+            g_true, _ = manual_alignment_model(wp).perturb(NOMINAL, rng)
+            client.place("flat", g_true)
+            out = work / f"cycle-{len(rows)}-{k}"
+            with mock.patch.object(probe_program, "short_path", order or short_path):
+                rc, res, wall = _setup(work, "flat", out)
+            if rc != 0 or res is None:
+                continue
+            err = np.abs(np.array(res["pose"]) - g_true)
+            located += bool(np.all(err <= GOAL) and np.all(err <= 3 * np.array(res["std"])))
+            steps = {s["name"]: float(s["seconds"]) for s in res["steps"]}
+            got.append([wall, steps.get("shots", 0.0), steps.get("probe", 0.0), *_travel_mm(out)])
+        m = np.mean(np.array(got), axis=0) if got else np.full(5, np.nan)
+        cells = [f"{m[0]:.1f}", f"{m[1]:.1f}", f"{m[2]:.1f}", f"{m[3]:.0f}", f"{m[4]:.0f}"]
+        rows.append([label, *cells, f"{located}/{n_poses}"])
+    return rows
 
 
 def _params(client: SimMachineClient) -> list[float]:
@@ -214,6 +256,8 @@ def _bench(work: Path, client: SimMachineClient, n_poses: int, slow: float, star
         if failures:
             print(f"{part}: {failures} of {n_poses} set-ups did not locate", file=sys.stderr)
 
+    cycle_rows = _cycle(work, client, n_poses)
+
     fault_rows = []
     for fault, outcome, status in FAULTS:
         client.place("flat", NOMINAL + np.array([0.011, -0.007, 0.003, 0.004, -0.003, 0.05]))
@@ -284,6 +328,22 @@ def _bench(work: Path, client: SimMachineClient, n_poses: int, slow: float, star
                     "≤ 90 s",
                 ],
                 time_rows,
+            ),
+            "### Shortening the cycle (the flat, the same hidden poses, mean s and mm)\n\n"
+            "The shots and touches are measured in any order: the measuring program now "
+            "visits them along a short path (`mrfpos.machine.travel`); the anchor is the "
+            "plan's order, run in the same session.\n\n"
+            + table(
+                [
+                    "order",
+                    "set-up",
+                    "shots",
+                    "probing",
+                    "travel between frames",
+                    "between touches",
+                    "located within goals and 3σ",
+                ],
+                cycle_rows,
             ),
             "### Faults (the flat, G54 holding a previous part's offset)\n\n"
             + table(

@@ -14,32 +14,61 @@ class Rsh:
         self.sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
         self.file = self.sock.makefile("rw", newline="")
         assert self.send("hello EMC mrfpos-test 1.0").startswith("HELLO ACK")
-        self.send("set echo off")  # echoed once, then set commands answer nothing
-        self.send("set enable EMCTOO", reply=False)
-        self.send("set set_wait done", reply=False)  # a set returns when it is done
+        self.send("set echo off")  # echoed once
+        # verbose: every set answers ACK or NAK, so no answer is left to be taken for the
+        # next one's (a NAK is printed even without it)
+        self.set("verbose on")
+        self.set("enable EMCTOO")
+        self.set("set_wait done")  # a set returns when it is done
 
-    def send(self, line: str, *, reply: bool = True) -> str:
+    def send(self, line: str) -> str:
         self.file.write(line + "\r\n")
         self.file.flush()
-        return self.file.readline().strip() if reply else ""
+        return self.file.readline().strip()
+
+    def set(self, what: str) -> None:
+        answer = self.send(f"set {what}")
+        name = what.split()[0].upper()
+        if answer != f"SET {name} ACK":
+            raise RuntimeError(f"linuxcncrsh: 'set {what}' answered {answer!r}")
 
     def get(self, what: str) -> str:
         return self.send(f"get {what}")
 
-    def mdi(self, *lines: str, timeout: float = 60.0) -> None:
-        """MDI lines, each waited for (the machine idle again)."""
-        self.send("set mode mdi", reply=False)
-        for line in lines:
-            self.send(f"set mdi {line}", reply=False)
-            self.wait_idle(timeout)
+    def drain(self) -> list[str]:
+        """Read the controller's error channel empty; its messages. Nobody else reads it
+        while this session works, and a full channel wedges LinuxCNC's task (after some
+        25 unread messages the next MDI is refused and the task stays RUNNING)."""
+        out = []
+        for _ in range(200):
+            got = [self.get(k) for k in ("error", "operator_display", "operator_text")]
+            got = [g.split(" ", 1)[1] for g in got if g.split(" ", 1)[1:] not in ([], ["OK"])]
+            if not got:
+                return out
+            out += got
+        return out
 
-    def run(self, path: str, timeout: float = 120.0) -> None:
-        """Open and run a program in auto mode, until the interpreter is idle."""
-        self.send("set mode auto", reply=False)
-        self.send(f"set open {path}", reply=False)
-        self.send("set run", reply=False)
+    def mdi(self, *lines: str, timeout: float = 60.0) -> list[str]:
+        """MDI lines, each waited for (the machine idle again); the messages they gave."""
+        self.drain()
+        self.set("mode mdi")
+        out = []
+        for line in lines:
+            self.set(f"mdi {line}")
+            self.wait_idle(timeout)
+            out += self.drain()
+        return out
+
+    def run(self, path: str, timeout: float = 120.0) -> list[str]:
+        """Open and run a program in auto mode, until the interpreter is idle; the
+        messages it gave."""
+        self.drain()
+        self.set("mode auto")
+        self.set(f"open {path}")
+        self.set("run")
         time.sleep(0.3)
         self.wait_idle(timeout)
+        return self.drain()
 
     def wait_idle(self, timeout: float) -> None:
         t0 = time.monotonic()
@@ -51,15 +80,16 @@ class Rsh:
 
     def wait_ready(self, timeout_s: float = 5.0) -> bool:
         """M66 on the camera's ready line (digital input 0): True when it rose in time."""
-        self.mdi(f"M66 P0 L3 Q{timeout_s:g}", "(DEBUG,ready=#5399)")
-        return self.get("operator_display").split("ready=")[-1].strip().startswith("1")
+        shown = self.mdi(f"M66 P0 L3 Q{timeout_s:g}", "(DEBUG,ready=#5399)")
+        return shown[-1].split("ready=")[-1].strip().startswith("1")
 
     def position(self) -> list[float]:
         return [float(v) for v in self.get("abs_act_pos").split()[1:]]
 
     def close(self) -> None:
         try:
-            self.send("quit", reply=False)
+            self.file.write("quit\r\n")
+            self.file.flush()
         finally:
             self.sock.close()
 

@@ -15,6 +15,7 @@ import contextlib
 import io
 import json
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,6 +54,31 @@ def pytest_collection_modifyitems(config, items):
 def _linuxcnc_installed():
     if _REASON is not None and _REQUIRED:  # not required: only test_controller.py runs
         pytest.fail(f"{_REASON} (MRFPOS_REQUIRE_LINUXCNC=1: the controller tests must run)")
+
+
+def _restart_if_gone(state, when: str) -> None:
+    from mrfpos.sim.machine import SimMachineClient
+
+    client = SimMachineClient(state)
+    if not client.status()["milltask_alive"]:
+        warnings.warn(f"LinuxCNC's task (milltask) was gone {when}: restarted", stacklevel=1)
+        client.restart()
+
+
+@pytest.fixture(autouse=True)
+def _live_task(request):
+    """LinuxCNC's task alive before and after each test of the shared sim: when it is gone
+    the warning (the report's summary) says before or after which test, and the controller
+    is restarted (homed, G54 zero) so that the tests after it meet a live one. (Seen about
+    once a session on LinuxCNC 2.9, before the faults' first test: milltask and io gone,
+    nothing logged.)"""
+    if "sim_machine" not in request.fixturenames:
+        yield
+        return
+    state = request.getfixturevalue("sim_machine")
+    _restart_if_gone(state, f"before {request.node.nodeid}")
+    yield
+    _restart_if_gone(state, f"after {request.node.nodeid}")
 
 
 #: The part clamped on the shared sim-machine at start: the flat, a little off its nominal

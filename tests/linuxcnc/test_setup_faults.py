@@ -24,8 +24,8 @@ PARAMS = (5220, 5221, 5222, 5223, 5230, 5241, 5242, 5243, 5250)
 
 
 def _params(r: Rsh) -> np.ndarray:
-    r.mdi("(DEBUG," + " ".join(f"#{p}" for p in PARAMS) + ")")
-    return np.array([float(v) for v in r.get("operator_display").split()[1:]])
+    (shown,) = r.mdi("(DEBUG," + " ".join(f"#{p}" for p in PARAMS) + ")")
+    return np.array([float(v) for v in shown.split()])
 
 
 @pytest.fixture()

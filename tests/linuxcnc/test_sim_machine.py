@@ -271,9 +271,9 @@ def test_abort_stops_the_program_after_the_third_touch(rsh, sim_machine, tmp_pat
     prog.write_text("\n".join(lines) + "\n")
     aborts = client.info()["aborts"]
     client.fault("abort")
-    rsh.run(str(prog))
-    assert client.info()["aborts"] == aborts + 1, (client.info(), rsh.get("error"), rsh.position())
-    assert "after touch 3" in rsh.get("error")
+    said = rsh.run(str(prog))
+    assert client.info()["aborts"] == aborts + 1, (client.info(), said, rsh.position())
+    assert any("after touch 3" in m for m in said), said
     # stopped at the third touch's x, below the end's height; (LinuxCNC leaves an aborted
     # program's probe log unflushed: at most the touches before the abort are in it)
     pos = rsh.position()

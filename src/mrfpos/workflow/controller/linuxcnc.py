@@ -14,6 +14,11 @@ wait for a rising edge, which can come before the wait begins) (``#5399`` = −1
 The passwords travel in the clear: firewall the port to the PC that runs mrfpos and change
 both passwords (``linuxcncrsh -w … -e …`` in the INI's DISPLAY line).
 
+The error channel is read empty before and after every command: LinuxCNC 2.9's task stops
+taking commands when its messages are left unread (seen on the sim: after some 25 unread
+``(DEBUG,…)`` messages the next MDI is refused and the task stays RUNNING), and a
+message left by another client is not taken for this command's error.
+
 A request is one line; ``set`` commands answer ``SET <CMD> ACK`` or ``NAK`` (verbose on),
 ``get`` commands ``<CMD> <values>``; the error channel is read one message per ``get
 error`` / ``get operator_display`` / ``get operator_text``.
