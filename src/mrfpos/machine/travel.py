@@ -1,9 +1,11 @@
 """The order a measuring program visits its points in: a short open path.
 
 The camera's shots and the probe's touches are measured in any order (the fits do not
-depend on it), so the program visits them along a short path: for every start point a
-nearest-neighbour path, improved by 2-opt (reversing a stretch while that shortens it), and
-the shortest of these. A handful to a few dozen points: exact enough, and instant.
+depend on it), so the program visits them along a short path: from each of a few start
+points (every point up to ``ALL_STARTS``; beyond, the first and the extremes in x and y) a
+nearest-neighbour path, improved by 2-opt (reversing a stretch while that shortens it, the
+gains of one stretch start computed at once), and the shortest of these. A plan's nine
+touches or six shots take a millisecond; its largest, 500 touches, well under a second.
 """
 
 from __future__ import annotations
@@ -11,7 +13,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["path_length", "short_path"]
+__all__ = ["ALL_STARTS", "path_length", "short_path"]
+
+#: Up to this many points every point is tried as the start.
+ALL_STARTS = 16
 
 
 def path_length(points: ArrayLike, order: ArrayLike | None = None) -> float:
@@ -34,7 +39,12 @@ def short_path(points: ArrayLike) -> NDArray[np.intp]:
         return np.arange(n)
     d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
     best, best_len = np.arange(n), path_length(p)
-    for start in range(n):
+    if n <= ALL_STARTS:
+        starts = list(range(n))
+    else:
+        ends = [int(f(p[:, k])) for k in range(p.shape[1]) for f in (np.argmin, np.argmax)]
+        starts = list(dict.fromkeys([0, *ends]))
+    for start in starts:
         order = _nearest_neighbour(d, start)
         _two_opt(order, d)
         length = float(d[order[:-1], order[1:]].sum())
@@ -62,17 +72,20 @@ def _two_opt(order: NDArray[np.intp], d: NDArray[np.float64]) -> None:
     improved = True
     while improved:
         improved = False
-        for i in range(1, n - 1):
-            for j in range(i + 1, n):
-                a, b = order[i - 1], order[i]
-                c = order[j]
-                before = d[a, b] + (d[c, order[j + 1]] if j + 1 < n else 0.0)
-                after = d[a, c] + (d[b, order[j + 1]] if j + 1 < n else 0.0)
-                if after < before - 1e-9:
-                    order[i : j + 1] = order[i : j + 1][::-1].copy()
-                    improved = True
-        # reversing the head (i = 0) of an open path: the first point may change too
-        for j in range(1, n - 1):
-            if d[order[0], order[j + 1]] < d[order[j], order[j + 1]] - 1e-9:
-                order[: j + 1] = order[: j + 1][::-1].copy()
+        for i in range(n - 1):
+            # reversing order[i:j+1] replaces the edges (i-1, i) and (j, j+1) by (i-1, j)
+            # and (i, j+1); at the path's ends an edge that is not there costs nothing
+            j = np.arange(i + 1, n)
+            nxt = np.minimum(j + 1, n - 1)
+            tail = np.where(j + 1 < n, 1.0, 0.0)
+            oi, oj, on = order[i], order[j], order[nxt]
+            if i == 0:
+                gain = tail * (d[oj, on] - d[oi, on])
+            else:
+                a = order[i - 1]
+                gain = d[a, oi] - d[a, oj] + tail * (d[oj, on] - d[oi, on])
+            k = int(np.argmax(gain))
+            if gain[k] > 1e-9:
+                jj = int(j[k])
+                order[i : jj + 1] = order[i : jj + 1][::-1].copy()
                 improved = True
