@@ -15,7 +15,6 @@ import contextlib
 import io
 import json
 import os
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,17 +60,17 @@ def _restart_if_gone(state, when: str) -> None:
 
     client = SimMachineClient(state)
     if not client.status()["milltask_alive"]:
-        warnings.warn(f"LinuxCNC's task (milltask) was gone {when}: restarted", stacklevel=1)
         client.restart()
+        pytest.fail(f"LinuxCNC's task (milltask) was gone {when} (the controller restarted)")
 
 
 @pytest.fixture(autouse=True)
 def _live_task(request):
     """LinuxCNC's task alive before and after each test of the shared sim: when it is gone
-    the warning (the report's summary) says before or after which test, and the controller
-    is restarted (homed, G54 zero) so that the tests after it meet a live one. (Seen about
-    once a session on LinuxCNC 2.9, before the faults' first test: milltask and io gone,
-    nothing logged.)"""
+    the test fails saying before or after which test, and the controller is restarted
+    (homed, G54 zero) so that the tests after it meet a live one. (It was gone, with
+    nothing logged, after the standalone ``rs274`` ran beside it with the same HOME: the
+    tool-data mmap, ``mrfpos.sim.linuxcnc.rs274``.)"""
     if "sim_machine" not in request.fixturenames:
         yield
         return

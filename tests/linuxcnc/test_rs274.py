@@ -157,3 +157,18 @@ def test_the_sim_s_servo_period_is_the_ini_s():
 
     text = (config_dir() / "mrfpos_sim.ini").read_text()
     assert f"SERVO_PERIOD = {round(SERVO_PERIOD_S * 1e9)}" in text
+
+
+def test_the_standalone_interpreter_leaves_a_running_controller_alone(sim_machine, tmp_path):
+    """rs274 beside a running LinuxCNC: its tool-data mmap is its own ($HOME/.tool.mmap in
+    2.9), so the controller's io and task live on (they were gone after it, nothing logged)."""
+    from mrfpos.sim.machine import SimMachineClient
+
+    client = SimMachineClient(sim_machine)
+    assert client.status()["milltask_alive"]
+    prog = tmp_path / "p.ngc"
+    prog.write_text("G21 G90\nG0 X1 Y2 Z3\nM2\n")
+    for _ in range(8):
+        assert rs274(prog).returncode == 0
+    assert client.status()["milltask_alive"]
+    assert not client.mdi("G90")["errors"]

@@ -380,6 +380,9 @@ def rs274(program: str | os.PathLike[str], *, ini: str | os.PathLike[str] | None
                 if f.is_file():
                     shutil.copy(f, Path(tmp) / f.name)
             ini = Path(tmp) / "mrfpos_sim.ini"
+        # HOME of its own: the standalone interpreter creates LinuxCNC 2.9's tool-data
+        # mmap at $HOME/.tool.mmap, the file a running LinuxCNC's io and task share, and a
+        # running one's io and milltask are gone after it (seen on the sim, nothing logged)
         out = subprocess.run(
             ["rs274", "-i", str(ini), "-g", str(Path(program).resolve())],
             capture_output=True,
@@ -387,5 +390,6 @@ def rs274(program: str | os.PathLike[str], *, ini: str | os.PathLike[str] | None
             cwd=tmp,
             stdin=subprocess.DEVNULL,
             timeout=300,
+            env={**os.environ, "HOME": tmp},
         )
     return Canon(out.returncode, out.stderr.strip(), parse_canon(out.stdout))
