@@ -221,8 +221,9 @@ def _stale_names(target: Path) -> re.Pattern[str]:
 def remove_stale_outputs(target: str | os.PathLike[str]) -> list[Path]:
     """Remove what killed runs into ``target`` left beside it; returns the removed paths.
 
-    A run writes into ``.<name>.XXXXXXXX.tmp`` (locked while the run lives) and moves an
-    earlier set aside into ``.<name>.XXXXXXXX.old`` under the parent's lock; a run killed
+    A run writes into ``.<name>.<8 random characters>.tmp`` (``tempfile.mkdtemp``; locked
+    while the run lives) and moves an earlier set aside into ``.<name>.<8 random>.old``
+    under the parent's lock; a run killed
     with SIGKILL (or a power cut) leaves them. A temporary folder nobody holds is removed;
     an ``.old`` one too, after its set is put back when the kill came between the two
     renames (``target`` missing). Call under :func:`_locked` on the parent.
