@@ -38,7 +38,7 @@ from mrfpos.cli import main
 from mrfpos.geometry import load_workpiece
 from mrfpos.machine import probe_program
 from mrfpos.machine.timing import manual_setup_time, self_positioning_setup_time
-from mrfpos.machine.travel import path_length, short_path
+from mrfpos.machine.travel import path_length
 from mrfpos.sim.alignment import manual_alignment_model
 from mrfpos.sim.linuxcnc import unavailable_reason
 from mrfpos.sim.machine import SimMachineClient, start, stop
@@ -122,9 +122,10 @@ def _cycle(work: Path, client: SimMachineClient, n_poses: int) -> list[list[str]
     short path that setup uses: the same run, the same machine."""
     rows = []
     wp = load_workpiece("flat")
+    plans_order = mock.patch.object(probe_program, "short_path", lambda p: np.arange(len(p)))
     for label, order in (
-        ("plan's order (before)", lambda p: np.arange(len(p))),
-        ("short path (setup)", None),
+        ("plan's order (before)", plans_order),
+        ("short path (setup)", contextlib.nullcontext()),
     ):
         rng = np.random.default_rng(3300)
         got, located = [], 0
@@ -132,7 +133,7 @@ def _cycle(work: Path, client: SimMachineClient, n_poses: int) -> list[list[str]
             g_true, _ = manual_alignment_model(wp).perturb(NOMINAL, rng)
             client.place("flat", g_true)
             out = work / f"cycle-{len(rows)}-{k}"
-            with mock.patch.object(probe_program, "short_path", order or short_path):
+            with order:
                 rc, res, wall = _setup(work, "flat", out)
             if rc != 0 or res is None:
                 continue
